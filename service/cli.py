@@ -1,0 +1,178 @@
+"""The ``vfriend`` command.
+
+The parser is declared here, in one place, so ``vfriend --help`` shows the whole contract; each
+command's work lives in ``service/commands/<group>.py`` as ``def <name>(args) -> int`` and is
+imported only when that command runs, so ``vfriend --help`` stays fast.
+
+Bad input (:class:`pipeline.errors.InputError`) is reported as one line ``error: FILE: problem``
+with exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from pipeline.errors import InputError
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"image size must be between 16 and 4096 pixels a side, got {text!r}")
+    return w, h
+
+
+def _pairs(text: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of pair numbers such as 1,2,3, got {text!r}") from None
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer ≥ 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer ≥ 0, got {value}")
+    return value
+
+
+DATA_HELP = ("a BVH file (and its partner's BVH for a pair), a folder in the two-person text format "
+             "(hhi-butepage), a native .npz interaction file, or synth:ACTION")
+
+
+def _command(sub, name: str, target: str, help: str) -> argparse.ArgumentParser:
+    parser = sub.add_parser(name, help=help, description=help)
+    parser.set_defaults(target=target)
+    return parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vfriend", description="Virtual Friend: a virtual partner who reacts to a real person in video.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    # --- data -------------------------------------------------------------------------------
+    data = sub.add_parser("data", help="motion data: synthesise, inspect, draw").add_subparsers(dest="data_command", required=True, metavar="COMMAND")
+    p = _command(data, "synth", "service.commands.data:synth", "synthesise two-person interaction takes")
+    p.add_argument("--action", required=True, help="handshake, push or pull")
+    p.add_argument("--takes", type=_positive_int, default=4, help="number of takes (default 4)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--frames", type=_positive_int, default=None, help="frames per take (default about 150)")
+    p.add_argument("--out", required=True, help="output .npz interaction file")
+    p = _command(data, "inspect", "service.commands.data:inspect", "describe motion files as JSON")
+    p.add_argument("path", nargs="+", metavar="PATH", help=DATA_HELP)
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default and only format)")
+    p = _command(data, "sheet", "service.commands.data:sheet", "draw a contact sheet of a motion at 8 instants")
+    p.add_argument("path", nargs="+", metavar="PATH", help=DATA_HELP)
+    p.add_argument("--out", required=True, help="output PNG file")
+
+    # --- models -----------------------------------------------------------------------------
+    p = _command(sub, "train", "service.commands.models:train", "train one model bundle for one action")
+    p.add_argument("--data", nargs="+", required=True, metavar="PATH", help=DATA_HELP)
+    p.add_argument("--action", default=None, help="which action to train on where the data holds several")
+    p.add_argument("--pairs", type=_pairs, default=None, help="which pairs of a two-person text folder to use, e.g. 1,2,3")
+    p.add_argument("--states", type=_positive_int, default=None, help="HMM states (default: chosen by BIC in 20-40)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output model bundle .npz")
+    p = _command(sub, "generate", "service.commands.models:generate", "generate the friend for a person-A motion")
+    p.add_argument("--model", required=True, help="model bundle .npz")
+    p.add_argument("--input", nargs="+", required=True, metavar="PATH", help="person A's motion: " + DATA_HELP)
+    p.add_argument("--method", choices=("viterbi", "paper"), default="viterbi")
+    p.add_argument("--lag", type=_non_negative_int, default=None, help="online fixed-lag generation with this lag in frames")
+    p.add_argument("--out", required=True, help="output .npz interaction file (A as given, B generated)")
+
+    # --- vision -----------------------------------------------------------------------------
+    p = _command(sub, "render-actor", "service.commands.vision:render_actor", "render a person moving by a motion into a video with ground truth")
+    p.add_argument("--motion", nargs="+", required=True, metavar="PATH", help=DATA_HELP)
+    p.add_argument("--person", choices=("A", "B"), default="A")
+    p.add_argument("--take", type=_non_negative_int, default=0, help="which take of a multi-take file (default 0)")
+    p.add_argument("--background", default=None, help="background image (default: a procedural room)")
+    p.add_argument("--size", type=_size, default=(320, 240), help="WIDTHxHEIGHT (default 320x240)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output folder")
+    p = _command(sub, "track", "service.commands.vision:track", "track the person in a video with the annealed particle filter")
+    p.add_argument("video")
+    p.add_argument("--model", required=True)
+    p.add_argument("--camera", default=None, help="camera.json (default: the documented default camera)")
+    p.add_argument("--layers", type=_positive_int, default=10)
+    p.add_argument("--particles", type=_positive_int, default=256)
+    p.add_argument("--background-frames", type=_positive_int, default=None, help="learn the background from the first N frames")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output POSES.npz")
+
+    # --- evaluation -------------------------------------------------------------------------
+    ev = sub.add_parser("eval", help="measure quality").add_subparsers(dest="eval_command", required=True, metavar="COMMAND")
+    p = _command(ev, "generation", "service.commands.models:eval_generation", "evaluate friend generation against real partners")
+    p.add_argument("--data", nargs="+", required=True, metavar="PATH", help="training data: " + DATA_HELP)
+    p.add_argument("--test", nargs="+", default=None, metavar="PATH", help="test data (default: the training data with --test-pairs)")
+    p.add_argument("--train-pairs", type=_pairs, default=None)
+    p.add_argument("--test-pairs", type=_pairs, default=None)
+    p.add_argument("--folds", choices=("leave-one-pair-out",), default=None)
+    p.add_argument("--states", type=_positive_int, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default and only format)")
+    p = _command(ev, "tracking", "service.commands.vision:eval_tracking", "render a motion, track it, report 3D error")
+    p.add_argument("--model", required=True)
+    p.add_argument("--motion", nargs="+", required=True, metavar="PATH", help=DATA_HELP)
+    p.add_argument("--person", choices=("A", "B"), default=None, help="which person of a pair to render (default: B for a BVH pair, else A)")
+    p.add_argument("--size", type=_size, default=(320, 240))
+    p.add_argument("--layers", type=_positive_int, default=10)
+    p.add_argument("--particles", type=_positive_int, default=256)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p = _command(ev, "background", "service.commands.vision:eval_background", "F1 and speed of the background subtraction methods")
+    p.add_argument("--json", action="store_true")
+
+    # --- the product ------------------------------------------------------------------------
+    p = _command(sub, "run", "service.commands.run:run", "run the streaming pipeline on a video")
+    p.add_argument("video")
+    p.add_argument("--model", required=True)
+    p.add_argument("--camera", default=None)
+    p.add_argument("--lag", type=_non_negative_int, default=10)
+    p.add_argument("--layers", type=_positive_int, default=10)
+    p.add_argument("--particles", type=_positive_int, default=256)
+    p.add_argument("--out", required=True)
+    p = _command(sub, "demo", "service.commands.run:demo", "the main job on the built-in synthesiser")
+    p.add_argument("--action", choices=("handshake", "push", "pull"), default="handshake")
+    p.add_argument("--out", default="demo-output")
+    p = _command(sub, "serve", "service.commands.serve:serve", "start the HTTP/WebSocket service")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--data-dir", default="vfriend-data")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    module_name, function_name = args.target.split(":")
+    command = getattr(importlib.import_module(module_name), function_name)
+    try:
+        return int(command(args) or 0)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
