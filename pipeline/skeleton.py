@@ -247,3 +247,32 @@ def height(motion: np.ndarray) -> float:
 def cone_radii(stature: float) -> np.ndarray:
     """``(16, 2)`` cone radii in metres for a person of ``stature`` metres."""
     return SEGMENT_RADII * stature
+
+
+#: Root joints of other joint sets (real data), used when a set has no canonical root.
+_OTHER_ROOTS = ("pelvis", "torso", "hips", "spine")
+
+
+def edges_for(joints: tuple[str, ...] | list[str]) -> tuple[tuple[int, int], ...]:
+    """Bone edges ``(parent, child)`` for any joint set whose names follow the canonical ones.
+
+    Each joint is attached to its nearest ancestor (in the canonical tree :data:`PARENT_OF`)
+    that the set contains; a joint with none is attached to the set's root (``neck`` if present,
+    else one of ``pelvis``/``torso``/``hips``/``spine``). Used to measure bone lengths of the
+    canonical body and of real data such as the 8-joint upper body (torso, head, shoulders,
+    elbows, wrists).
+    """
+    index = {name: i for i, name in enumerate(joints)}
+    root = next((r for r in ("neck",) + _OTHER_ROOTS if r in index), None)
+    edges = []
+    for name, child in index.items():
+        if name == root:
+            continue
+        parent = PARENT_OF.get(name)
+        while parent is not None and parent not in index:
+            parent = PARENT_OF.get(parent)
+        if parent is None:
+            parent = root
+        if parent is not None and parent != name:
+            edges.append((index[parent], child))
+    return tuple(edges)

@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .npz interaction file (A as given, B generated)")
 
     # --- vision -----------------------------------------------------------------------------
-    p = _command(sub, "render-actor", "service.commands.vision:render_actor", "render a person moving by a motion into a video with ground truth")
+    p = _command(sub, "render-actor", "service.commands.render:render_actor", "render a person moving by a motion into a video with ground truth")
     p.add_argument("--motion", nargs="+", required=True, metavar="PATH", help=DATA_HELP)
     p.add_argument("--person", choices=("A", "B"), default="A")
     p.add_argument("--take", type=_non_negative_int, default=0, help="which take of a multi-take file (default 0)")
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", type=_size, default=(320, 240), help="WIDTHxHEIGHT (default 320x240)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder")
-    p = _command(sub, "track", "service.commands.vision:track", "track the person in a video with the annealed particle filter")
+    p = _command(sub, "track", "service.commands.tracking:track", "track the person in a video with the annealed particle filter")
     p.add_argument("video")
     p.add_argument("--model", required=True)
     p.add_argument("--camera", default=None, help="camera.json (default: the documented default camera)")
@@ -128,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--states", type=_positive_int, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object (the default and only format)")
-    p = _command(ev, "tracking", "service.commands.vision:eval_tracking", "render a motion, track it, report 3D error")
+    p = _command(ev, "tracking", "service.commands.tracking:eval_tracking", "render a motion, track it, report 3D error")
     p.add_argument("--model", required=True)
     p.add_argument("--motion", nargs="+", required=True, metavar="PATH", help=DATA_HELP)
     p.add_argument("--person", choices=("A", "B"), default=None, help="which person of a pair to render (default: B for a BVH pair, else A)")
@@ -137,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--particles", type=_positive_int, default=256)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
-    p = _command(ev, "background", "service.commands.vision:eval_background", "F1 and speed of the background subtraction methods")
+    p = _command(ev, "background", "service.commands.background:eval_background", "F1 and speed of the background subtraction methods")
     p.add_argument("--json", action="store_true")
 
     # --- the product ------------------------------------------------------------------------

@@ -1,0 +1,119 @@
+"""Metrics shared by tests, benchmarks and the ``vfriend eval`` commands.
+
+All positions are metres, ``(T, J, 3)`` unless stated; results in millimetres say so in their
+name. Every function works on any joint set.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import skeleton
+
+
+def mpjpe(predicted: np.ndarray, truth: np.ndarray) -> float:
+    """Mean per-joint position error, metres: the mean Euclidean distance over frames and joints."""
+    predicted, truth = np.asarray(predicted, float), np.asarray(truth, float)
+    if predicted.shape != truth.shape:
+        raise ValueError(f"shapes differ: {predicted.shape} vs {truth.shape}")
+    return float(np.linalg.norm(predicted - truth, axis=-1).mean())
+
+
+def pck(predicted: np.ndarray, truth: np.ndarray, threshold: float = 0.150) -> float:
+    """Fraction of joints within ``threshold`` metres of the truth (percentage of correct keypoints)."""
+    return float((np.linalg.norm(np.asarray(predicted) - np.asarray(truth), axis=-1) <= threshold).mean())
+
+
+def bone_length_cv(positions: np.ndarray, edges: tuple[tuple[int, int], ...]) -> float:
+    """Largest coefficient of variation (std / mean) over frames of any bone's length.
+
+    ``positions``: ``(T, J, 3)``; ``edges``: ``(parent, child)`` index pairs
+    (see :func:`pipeline.skeleton.edges_for`). 0 for a rigid skeleton.
+    """
+    if not edges:
+        return 0.0
+    e = np.asarray(edges, dtype=np.intp)
+    lengths = np.linalg.norm(positions[:, e[:, 1]] - positions[:, e[:, 0]], axis=-1)  # (T, E)
+    mean = lengths.mean(axis=0)
+    return float((lengths.std(axis=0) / np.maximum(mean, 1e-9)).max())
+
+
+def jerk(positions: np.ndarray, fps: float) -> float:
+    """Mean magnitude of the third time derivative of joint positions, m/s³ (finite differences)."""
+    positions = np.asarray(positions, float)
+    if positions.shape[0] < 4:
+        return 0.0
+    third = np.diff(positions, n=3, axis=0) * fps**3
+    return float(np.linalg.norm(third, axis=-1).mean())
+
+
+def root_velocity(positions: np.ndarray, fps: float, joints: tuple[str, ...] = skeleton.JOINTS) -> np.ndarray:
+    """``(T-1,)`` horizontal speed of the root (pelvis, else the first joint), m/s."""
+    root = _root(positions, joints)
+    return np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1) * fps
+
+
+def _root(positions: np.ndarray, joints: tuple[str, ...]) -> np.ndarray:
+    if "left_hip" in joints and "right_hip" in joints:
+        return 0.5 * (positions[:, joints.index("left_hip")] + positions[:, joints.index("right_hip")])
+    for name in ("pelvis", "torso", "neck"):
+        if name in joints:
+            return positions[:, joints.index(name)]
+    return positions[:, 0]
+
+
+def planted_mask(ankle: np.ndarray, floor_height: float, fps: float,
+                 height_tolerance: float = 0.02, speed_threshold: float = 0.25) -> np.ndarray:
+    """``(T,)`` True where a foot is planted: ankle within ``height_tolerance`` m of its standing
+    height ``floor_height`` and moving slower than ``speed_threshold`` m/s horizontally."""
+    near_floor = ankle[:, 1] <= floor_height + height_tolerance
+    speed = np.zeros(len(ankle))
+    speed[1:] = np.linalg.norm(np.diff(ankle[:, [0, 2]], axis=0), axis=-1) * fps
+    speed[0] = speed[1] if len(ankle) > 1 else 0.0
+    return near_floor & (speed < speed_threshold)
+
+
+def foot_skating(positions: np.ndarray, fps: float, joints: tuple[str, ...] = skeleton.JOINTS,
+                 height_tolerance: float = 0.02) -> dict:
+    """Foot skating of a full-body motion: how far planted feet slide.
+
+    A foot counts as planted on frames where its ankle is within ``height_tolerance`` of the
+    lowest ankle height of the motion (its standing height). Returns
+    ``{"planted_fraction", "slide_mm_per_frame", "max_slide_mm"}``: the horizontal ankle
+    displacement between consecutive planted frames (mean and worst, millimetres), where a
+    real foot does not move. ``None`` values where the joint set has no ankles.
+    """
+    if "left_ankle" not in joints or "right_ankle" not in joints:
+        return {"planted_fraction": None, "slide_mm_per_frame": None, "max_slide_mm": None}
+    slides, planted_total = [], 0
+    for name in ("left_ankle", "right_ankle"):
+        ankle = positions[:, joints.index(name)]
+        floor = float(np.percentile(ankle[:, 1], 5))
+        low = ankle[:, 1] <= floor + height_tolerance
+        both = low[1:] & low[:-1]
+        step = np.linalg.norm(np.diff(ankle[:, [0, 2]], axis=0), axis=-1)
+        slides.append(step[both])
+        planted_total += int(low.sum())
+    slide = np.concatenate(slides)
+    return {
+        "planted_fraction": planted_total / (2 * len(positions)),
+        "slide_mm_per_frame": float(slide.mean() * 1000) if slide.size else 0.0,
+        "max_slide_mm": float(slide.max() * 1000) if slide.size else 0.0,
+    }
+
+
+def hand_distance(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...]) -> np.ndarray:
+    """``(T,)`` smallest distance between any hand of person ``a`` and any hand of person ``b``, metres.
+
+    Hands are the ``*_wrist`` joints (or ``*_hand`` where a joint set names them so).
+    """
+    hands = [i for i, n in enumerate(joints) if n.endswith("_wrist") or n.endswith("_hand")]
+    if not hands:
+        raise ValueError(f"no hand joints among {joints}")
+    d = np.linalg.norm(a[:, hands, None, :] - b[:, None, hands, :], axis=-1)
+    return d.reshape(len(a), -1).min(axis=1)
+
+
+def contact_frame(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...]) -> int:
+    """Frame of contact: where the hands of the two people come closest."""
+    return int(np.argmin(hand_distance(a, b, joints)))
