@@ -154,7 +154,10 @@ class TrellisGenerator:
         lengths : frames per take, summing to N (default: one take). "The next training frame"
             is only defined inside a take.
         a_covariance : ``(Da, Da)`` covariance for D4 (default: the covariance of ``a_frames``).
-            One covariance for all rows; it is floored like the default.
+            One covariance for all rows; it is floored like the default. Mahalanobis distance
+            divides each direction by its training spread, so directions in which A barely varies
+            in training but the tracked input is noisy dominate D4: feed PCA-reduced features
+            (as the paper does, 95% of the energy) or pass ``cov(A) + the input noise covariance``.
         """
         a = _matrix(a_frames, "a_frames")
         b = _matrix(b_frames, "b_frames")
