@@ -155,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, "serve", "service.commands.serve:serve", "start the HTTP/WebSocket service")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--data-dir", default="vfriend-data")
+    p.add_argument("--data-dir", default=None, help="where the database, models and job files live (default: $VFRIEND_DATA_DIR or ./vfriend-data)")
+    p.add_argument("--concurrency", type=_positive_int, default=None, help="jobs run at once (default: $VFRIEND_CONCURRENCY or 1)")
+    p.add_argument("--samples", action="append", default=[], metavar="DIR", help="a folder of sample videos the web page offers (repeatable)")
     return parser
 
 

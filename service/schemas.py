@@ -94,3 +94,12 @@ class Readiness(BaseModel):
     ready: bool
     models: dict[str, str]
     queued_jobs: int
+
+
+class Sample(BaseModel):
+    name: str
+    url: str
+
+
+class SampleList(BaseModel):
+    samples: list[Sample]

@@ -31,6 +31,8 @@ class Settings:
     api_key : if set (``VFRIEND_API_KEY``), every endpoint but ``/healthz`` needs ``Authorization: Bearer <key>``.
     builtin_models : actions whose synthesised models are built on first start and cached.
     process_width : frames are tracked and composited at this width (aspect kept), default 320.
+    live_max_pending : live-mode frames waiting beyond this many are dropped (and counted).
+    sample_dirs : folders whose videos the viewer offers as samples (the data dir's ``samples/`` always).
     """
 
     data_dir: Path = Path("vfriend-data")
@@ -43,6 +45,7 @@ class Settings:
     builtin_models: tuple[str, ...] = ("handshake", "push", "pull")
     process_width: int = 320
     live_max_pending: int = 2
+    sample_dirs: tuple[Path, ...] = ()
     extra: dict = field(default_factory=dict)
 
     @classmethod

@@ -1,0 +1,403 @@
+"""The streaming pipeline: the stages of the product, joined as an async queue graph.
+
+    frame ingest → background subtraction → APF tracker → online trellis (fixed lag) → renderer → sinks
+
+Each stage is a :class:`pipeline.graph.Stage` working on one :class:`Frame` at a time; the
+graph (:func:`pipeline.graph.run_graph`) runs them concurrently on worker threads joined by
+bounded queues. :func:`run_pipeline` wires them for one video and one model bundle and
+writes ``friend.mp4``, ``friend.webm``, ``poses.msgpack`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import skeleton
+from .errors import InputError
+from .graph import Stage, StageStats, run_graph
+from .models import features
+from .models.online import OnlineTrellis
+from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
+from .vision import video as video_io
+from .vision.background import make_subtractor
+from .vision.camera import Camera
+
+#: Queue capacity between two stages: small, so the friend never lags far behind the input.
+QUEUE_SIZE = 2
+
+
+@dataclass
+class Frame:
+    """One video frame on its way through the pipeline; each stage fills in its part.
+
+    Attributes
+    ----------
+    index : frame number in the video, from 0.
+    timestamp : seconds from the start of the video.
+    image : ``(H, W, 3)`` uint8 BGR at the processing size.
+    silhouette : ``(H, W)`` bool foreground mask (background subtraction).
+    a_pose : ``(14, 3)`` tracked person, world metres (NaN where no one is tracked).
+    a_root, a_heading : the tracked person's floor position ``(x, z)`` and facing, radians.
+    state : the tracker's HMM state; confidence : the tracker's confidence in [0, 1].
+    b_pose : ``(14, 3)`` the friend, world metres (NaN where none).
+    composite : ``(H, W, 3)`` uint8 BGR, the frame with the friend drawn in.
+    """
+
+    index: int
+    timestamp: float
+    image: np.ndarray
+    silhouette: np.ndarray | None = None
+    a_pose: np.ndarray | None = None
+    a_root: np.ndarray | None = None
+    a_heading: float = 0.0
+    state: int | None = None
+    confidence: float = 0.0
+    b_pose: np.ndarray | None = None
+    composite: np.ndarray | None = None
+    arrived: float = field(default_factory=time.perf_counter)
+
+
+@dataclass
+class PipelineOptions:
+    """How to run the pipeline (the ``vfriend run`` options and the service's job options).
+
+    lag : trellis lag in frames (the friend for frame t is decided when frame t + lag arrives).
+    layers, particles : annealed particle filter size (the paper: 10 × 256).
+    camera : camera JSON path (default: :meth:`Camera.default` for the processing size).
+    process_width : frames are processed at this width, aspect kept (cameras are rescaled).
+    background_frames : learn the background from the first N frames; None → from a robust
+        per-pixel median over frames sampled across the whole video (works when no frame is
+        empty, as long as the person moves).
+    background_image : a clean background image instead (for example render-actor's background.png).
+    overlay_skeleton : draw the tracked person's skeleton over the frame too.
+    seed : random seed of the tracker.
+    """
+
+    lag: int = 10
+    layers: int = 10
+    particles: int = 256
+    camera: str | None = None
+    process_width: int = 320
+    background_frames: int | None = None
+    background_image: str | None = None
+    overlay_skeleton: bool = False
+    seed: int = 0
+    max_frames: int | None = None
+
+
+# --- stages ---------------------------------------------------------------------------------
+class BackgroundStage(Stage):
+    """Silhouettes by background subtraction (Horprasert by default)."""
+
+    name = "background"
+
+    def __init__(self, subtractor):
+        self.subtractor = subtractor
+
+    def process(self, frame: Frame) -> list[Frame]:
+        frame.silhouette = self.subtractor.apply(frame.image)
+        return [frame]
+
+
+class TrackerStage(Stage):
+    """The annealed particle filter: one 3D pose of the real person per frame."""
+
+    name = "tracker"
+
+    def __init__(self, tracker):
+        self.tracker = tracker
+        self.frames_done = 0
+        self.tracked_frames = 0  # frames with a person tracked
+        self.confidence_sum = 0.0
+
+    def process(self, frame: Frame) -> list[Frame]:
+        result = self.tracker.step(frame.silhouette)
+        frame.a_pose = np.asarray(result.pose, float)
+        frame.a_root = np.asarray(result.root, float)
+        frame.a_heading = float(result.heading)
+        frame.state = None if result.state is None else int(result.state)
+        frame.confidence = float(result.confidence)
+        self.frames_done += 1
+        self.tracked_frames += int(np.isfinite(frame.a_pose).all())
+        self.confidence_sum += frame.confidence
+        return [frame]
+
+
+class TrellisStage(Stage):
+    """Online fixed-lag trellis: the friend for frame t once frame t + lag has been tracked.
+
+    The friend is generated in the tracked person's body frame and placed back in the world
+    with the person's root and heading *at frame t*. A frame without a tracked person ends
+    the current trellis sequence (its frames are decided at once) and passes on with no friend.
+    """
+
+    name = "trellis"
+
+    def __init__(self, bundle, lag: int):
+        self.bundle = bundle
+        self.online = OnlineTrellis(bundle.generator("viterbi"), lag=lag)
+        self.waiting: deque[Frame] = deque()  # frames in the trellis, not yet decided, in order
+        self.previous_z: np.ndarray | None = None
+
+    def _features(self, frame: Frame) -> np.ndarray:
+        """The bundle's A features, computed causally one frame at a time (as offline)."""
+        local, _, _ = features.to_body_frame(frame.a_pose[None], self.bundle.joints)
+        z = self.bundle.a_coefficients(local)[0]
+        velocity = np.zeros_like(z) if self.previous_z is None else z - self.previous_z
+        self.previous_z = z
+        return np.concatenate([z, velocity]) if self.bundle.parameters.a_velocity else z
+
+    def _decided(self, emitted: list[tuple[int, np.ndarray]]) -> list[Frame]:
+        out = []
+        for _, b_flat in emitted:  # emitted in order, one per waiting frame
+            frame = self.waiting.popleft()
+            b_local = b_flat.reshape(len(self.bundle.joints), 3)
+            frame.b_pose = features.from_body_frame(b_local, frame.a_root, frame.a_heading)
+            out.append(frame)
+        return out
+
+    def process(self, frame: Frame) -> list[Frame]:
+        if frame.a_pose is None or not np.isfinite(frame.a_pose).all():
+            out = self.flush()
+            self.previous_z = None
+            return out + [frame]
+        self.waiting.append(frame)
+        return self._decided(self.online.push(self._features(frame)))
+
+    def flush(self) -> list[Frame]:
+        return self._decided(self.online.flush())
+
+
+class PoseSink(Stage):
+    """Writes each frame's record to the pose stream file and publishes it to subscribers."""
+
+    name = "poses"
+
+    def __init__(self, path: Path, stream: PoseStream | None, tracked: Callable[[], int] | None = None):
+        self.writer = PoseStreamWriter(path)
+        self.stream = stream
+        self.tracked = tracked
+        #: the most frames the tracker had finished beyond a frame when its friend was published
+        self.max_delay = 0
+
+    def process(self, frame: Frame) -> list[Frame]:
+        record = frame_record(frame.index, frame.timestamp, frame.a_pose, frame.b_pose, frame.state, frame.confidence)
+        self.writer.write(record)
+        if self.stream is not None:
+            self.stream.publish(record)
+        if self.tracked is not None:
+            self.max_delay = max(self.max_delay, self.tracked() - 1 - frame.index)
+        return [frame]
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class RenderStage(Stage):
+    """Composites the friend into the frame: shaded cones through the same camera, with a soft
+    floor shadow, hidden behind the real person's silhouette where the friend is farther."""
+
+    name = "render"
+
+    def __init__(self, camera: Camera, stature: float | None, overlay_skeleton: bool = False):
+        from .vision.render import BodyColours
+
+        self.camera = camera
+        self.stature = stature
+        self.overlay_skeleton = overlay_skeleton
+        self.colours = BodyColours(shirt=(214, 120, 40), trousers=(50, 54, 70))
+
+    def _person_depth(self, frame: Frame) -> np.ndarray | None:
+        """Depth of the real person: their tracked pelvis depth over their silhouette."""
+        if frame.silhouette is None or frame.a_pose is None or not np.isfinite(frame.a_pose).all():
+            return None
+        _, depth = self.camera.project(skeleton.pelvis(frame.a_pose))
+        return np.where(frame.silhouette, np.float32(depth), np.float32(np.inf))
+
+    def process(self, frame: Frame) -> list[Frame]:
+        from .vision.render import render_body, soft_shadow
+
+        image = frame.image
+        if frame.b_pose is not None and np.isfinite(frame.b_pose).all():
+            shadowed = soft_shadow(image, frame.b_pose, self.camera, self.stature)
+            if frame.silhouette is not None:  # the real person stands in front of the floor shadow
+                shadowed[frame.silhouette] = image[frame.silhouette]
+            image, _, _ = render_body(shadowed, frame.b_pose, self.camera, self.colours, self.stature,
+                                      depth_buffer=self._person_depth(frame))
+        if self.overlay_skeleton and frame.a_pose is not None and np.isfinite(frame.a_pose).all():
+            image = draw_skeleton(image, frame.a_pose, self.camera)
+        frame.composite = image
+        return [frame]
+
+
+def draw_skeleton(image: np.ndarray, pose: np.ndarray, camera: Camera, colour=(60, 220, 60)) -> np.ndarray:
+    """The 16 segments of ``pose`` (``(14, 3)`` world) drawn as lines on a copy of ``image``."""
+    import cv2
+
+    out = image.copy()
+    uv, depth = camera.project(pose)
+    for seg in skeleton.SEGMENTS:
+        if depth[seg.start] > 0 and depth[seg.end] > 0:
+            p, q = (tuple(int(round(v)) for v in uv[i]) for i in (seg.start, seg.end))
+            cv2.line(out, p, q, colour, 1, cv2.LINE_AA)
+    return out
+
+
+class EncodeSink(Stage):
+    """Writes the composited frames to ``friend.mp4`` (mp4v) and ``friend.webm`` (VP8)."""
+
+    name = "encode"
+
+    def __init__(self, out_dir: Path, fps: float, size: tuple[int, int]):
+        self.writers = [video_io.VideoWriter(out_dir / "friend.mp4", fps, size),
+                        video_io.VideoWriter(out_dir / "friend.webm", fps, size)]
+
+    def process(self, frame: Frame) -> list[Frame]:
+        for writer in self.writers:
+            writer.write(frame.composite)
+        return []
+
+    def close(self) -> None:
+        for writer in self.writers:
+            writer.close()
+
+
+# --- wiring ---------------------------------------------------------------------------------
+def processing_size(width: int, height: int, process_width: int) -> tuple[int, int]:
+    """The processing size for a ``width`` × ``height`` video: ``process_width`` wide (never
+    upscaled), aspect kept, both sides even (video encoders need it)."""
+    target = min(int(process_width), width)
+    h = int(round(height * target / width))
+    return target - target % 2, max(2, h - h % 2)
+
+
+def load_camera(path: str | None, size: tuple[int, int]) -> Camera:
+    """The camera for the processing size: from a JSON file (rescaled), or the default."""
+    if path is None:
+        return Camera.default(*size)
+    return Camera.load(path).scaled(*size)
+
+
+def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOptions, method: str = "horprasert"):
+    """A fitted background subtractor for the video (see :class:`PipelineOptions`).
+
+    With neither ``background_image`` nor ``background_frames``, background frames are made
+    from frames sampled across the whole video: the per-pixel median is the background, and
+    pixels far from it (the moving person) are replaced by it, so the per-pixel spread is
+    learnt from the sensor noise of the real frames.
+    """
+    import cv2
+
+    subtractor = make_subtractor(method)
+    if options.background_image is not None:
+        image = cv2.imread(str(options.background_image), cv2.IMREAD_COLOR)
+        if image is None:
+            raise InputError(options.background_image, "is not an image OpenCV can read")
+        return subtractor.fit([cv2.resize(image, size, interpolation=cv2.INTER_AREA)])
+    if options.background_frames is not None:
+        return subtractor.fit(list(video_io.read_frames(video_path, max_frames=options.background_frames, size=size)))
+    info = video_io.probe(video_path)
+    step = max(1, info.frames // 40)
+    frames = np.stack([f for i, f in enumerate(video_io.read_frames(video_path, size=size, strict=False)) if i % step == 0])
+    median = np.median(frames, axis=0).astype(np.float32)
+    far = np.abs(frames.astype(np.float32) - median).max(axis=-1, keepdims=True) > 25
+    clean = np.where(far, median, frames).astype(np.uint8)
+    return subtractor.fit(list(clean))
+
+
+def make_tracker(bundle, camera: Camera, options: PipelineOptions):
+    """The annealed particle filter with the bundle's single-person PCA + HMM as its dynamics."""
+    from .vision.apf import AnnealedParticleFilter
+
+    stature = (bundle.info.get("stature") or {}).get("mean") or 1.75
+    return AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, stature=stature, n_layers=options.layers,
+                                  n_particles=options.particles, random_state=options.seed)
+
+
+def _frames(video_path: Path, size: tuple[int, int], fps: float, max_frames: int | None) -> Iterator[Frame]:
+    for index, image in enumerate(video_io.read_frames(video_path, max_frames=max_frames, size=size)):
+        yield Frame(index=index, timestamp=index / fps, image=image)
+
+
+def check_bundle(bundle) -> None:
+    if tuple(bundle.joints) != skeleton.JOINTS:
+        raise InputError("model", f"the pipeline tracks the canonical 14-vertex body; this model is for the joints {list(bundle.joints)}")
+
+
+async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, options: PipelineOptions | None = None,
+                       stream: PoseStream | None = None,
+                       progress: Callable[[int, dict], None] | None = None) -> dict:
+    """Run the whole pipeline on one video and write its outputs to ``out_dir``.
+
+    Parameters
+    ----------
+    video_path : the input video (one person, static camera).
+    bundle : a :class:`pipeline.models.bundle.ModelBundle` for the canonical 14-vertex body.
+    out_dir : gets ``friend.mp4``, ``friend.webm``, ``poses.msgpack`` and ``summary.json``.
+    stream : if given, every frame record is published to it as it is produced.
+    progress : called after each finished frame with (frames done, per-stage figures).
+
+    Returns the summary (also written to ``summary.json``): ``{"frames", "fps", "stages":
+    {name: {"fps", "frames", ...}}, "lag_frames", "model", ...}``. Cancelling the awaiting task
+    stops every stage; the files written so far stay valid (the videos hold the frames done).
+    """
+    options = options or PipelineOptions()
+    check_bundle(bundle)
+    video_path, out_dir = Path(video_path), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    info = video_io.probe(video_path)
+    size = processing_size(info.width, info.height, options.process_width)
+    camera = load_camera(options.camera, size)
+    subtractor = fit_background(video_path, size, options)
+    stature = (bundle.info.get("stature") or {}).get("mean")
+    tracker = TrackerStage(make_tracker(bundle, camera, options))
+    poses = PoseSink(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
+    stages = [
+        BackgroundStage(subtractor),
+        tracker,
+        TrellisStage(bundle, options.lag),
+        poses,
+        RenderStage(camera, stature, options.overlay_skeleton),
+        EncodeSink(out_dir, info.fps, size),
+    ]
+    def on_stats(stats: dict[str, StageStats]) -> None:
+        if progress is not None:
+            progress(stats["encode"].frames, {n: st.as_dict() for n, st in stats.items()})
+
+    started = time.perf_counter()
+    stats = await run_graph(_frames(video_path, size, info.fps, options.max_frames), stages, queue_size=QUEUE_SIZE,
+                            on_stats=on_stats)
+    elapsed = time.perf_counter() - started
+    frames = stats["ingest"].frames
+    summary = {
+        "frames": frames,
+        "fps": round(frames / elapsed, 2) if elapsed > 0 else 0.0,
+        "stages": {n: st.as_dict() for n, st in stats.items()},
+        "lag_frames": options.lag,
+        "friend_delay_frames_max": poses.max_delay,
+        "tracked_frames": tracker.tracked_frames,
+        "mean_confidence": round(tracker.confidence_sum / max(1, frames), 3),
+        "model": {"action": bundle.action, "joints": len(bundle.joints), "n_states": bundle.n_states},
+        "video": {"name": video_path.name, "fps": info.fps, "width": info.width, "height": info.height},
+        "video_fps": info.fps,
+        "size": f"{size[0]}x{size[1]}",
+        "layers": options.layers,
+        "particles": options.particles,
+        "seconds": round(elapsed, 3),
+    }
+    append_summary(out_dir / "poses.msgpack", summary)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def append_summary(path: Path, summary: dict) -> None:
+    """End a pose stream file with its summary record."""
+    with open(path, "ab") as f:
+        f.write(pack({"type": "summary", **summary}))

@@ -1,0 +1,143 @@
+"""``vfriend run`` (the pipeline on a video) and ``vfriend demo`` (the main job on the built-in synthesiser)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import InputError
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr, drawn only on a terminal."""
+
+    def __init__(self, total: int | None, label: str = "frames"):
+        self.total, self.label = total, label
+        self.enabled = sys.stderr.isatty()
+        self.started = time.perf_counter()
+        self.last = 0.0
+
+    def __call__(self, done: int, stages: dict) -> None:
+        now = time.perf_counter()
+        if not self.enabled or now - self.last < 0.2:
+            return
+        self.last = now
+        fps = done / max(now - self.started, 1e-9)
+        if self.total:
+            filled = int(30 * min(1.0, done / self.total))
+            bar = "#" * filled + "." * (30 - filled)
+            sys.stderr.write(f"\r[{bar}] {done}/{self.total} {self.label}  {fps:5.1f} fps")
+        else:
+            sys.stderr.write(f"\r{done} {self.label}  {fps:5.1f} fps")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _load_bundle(path: str):
+    from pipeline.models.bundle import ModelBundle
+
+    return ModelBundle.load(path)
+
+
+def run(args) -> int:
+    from pipeline.stages import PipelineOptions, run_pipeline
+    from pipeline.vision.video import probe
+
+    bundle = _load_bundle(args.model)
+    info = probe(args.video)
+    options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera)
+    bar = ProgressBar(info.frames)
+    try:
+        summary = asyncio.run(run_pipeline(args.video, bundle, args.out, options, progress=bar))
+    finally:
+        bar.close()
+    summary["model"]["file"] = str(args.model)
+    Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps({"frames": summary["frames"], "fps": summary["fps"], "out": str(args.out)}))
+    return 0
+
+
+#: Seeds of the demo: training takes and the held-out take are drawn apart.
+DEMO_TRAIN_SEED = 0
+DEMO_TEST_SEED = 1000
+
+
+def demo(args) -> int:
+    """Synthesise four takes, train, render a held-out take of person A, run the pipeline, measure."""
+    import cv2
+
+    from pipeline import evaluate
+    from pipeline.mocap.synth import synthesize
+    from pipeline.models.bundle import train_model
+    from pipeline.posestream import read_pose_stream
+    from pipeline.stages import PipelineOptions, run_pipeline
+    from pipeline.vision.camera import Camera
+    from pipeline.vision.render import render_actor
+    from pipeline.vision.video import VideoWriter
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    say = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
+
+    say(f"1/4 synthesising 4 {args.action} takes and training the model ...")
+    train = synthesize(args.action, takes=4, seed=DEMO_TRAIN_SEED)
+    bundle = train_model(train, seed=DEMO_TRAIN_SEED)
+    bundle.save(out / "model.npz")
+    trained_s = time.perf_counter() - started
+
+    say("2/4 rendering a held-out take of person A as a video ...")
+    test = synthesize(args.action, takes=1, seed=DEMO_TEST_SEED)[0]
+    camera = Camera.default(320, 240)
+    clip = render_actor(test.a.positions, camera, seed=DEMO_TEST_SEED, fps=test.fps)
+    with VideoWriter(out / "input.mp4", test.fps, (camera.width, camera.height)) as writer:
+        for frame in clip.frames:
+            writer.write(frame)
+    cv2.imwrite(str(out / "background.png"), clip.background)
+    camera.save(out / "camera.json")
+    np.savez_compressed(out / "truth.npz", a=test.a.positions, b=test.b.positions, joints=np.array(test.joints))
+
+    say("3/4 running the pipeline: background subtraction → tracker → trellis → renderer ...")
+    options = PipelineOptions(camera=str(out / "camera.json"), background_image=str(out / "background.png"))
+    bar = ProgressBar(test.frames)
+    try:
+        summary = asyncio.run(run_pipeline(out / "input.mp4", bundle, out, options, progress=bar))
+    finally:
+        bar.close()
+
+    say("4/4 measuring against the truth ...")
+    records, _ = read_pose_stream(out / "poses.msgpack")
+    tracked = [r for r in records if r["a_pose"] is not None]
+    friends = [r for r in records if r["b_pose"] is not None]
+    if not tracked or not friends:
+        raise InputError(out / "poses.msgpack", "the pipeline tracked no one in the demo video")
+    a_idx = [r["frame"] for r in tracked]
+    b_idx = [r["frame"] for r in friends]
+    offline = bundle.generate(np.array([r["a_pose"] for r in tracked]))
+    quality = {
+        "tracking_mpjpe_mm": round(1000 * evaluate.mpjpe(np.array([r["a_pose"] for r in tracked]), test.a.positions[a_idx]), 1),
+        "friend_mpjpe_mm": round(1000 * evaluate.mpjpe(np.array([r["b_pose"] for r in friends]), test.b.positions[b_idx]), 1),
+        "friend_from_true_a_mpjpe_mm": round(1000 * evaluate.mpjpe(bundle.generate(test.a.positions), test.b.positions), 1),
+        "offline_friend_mpjpe_mm": round(1000 * evaluate.mpjpe(offline, test.b.positions[a_idx]), 1),
+        "tracked_fraction": round(len(tracked) / len(records), 3),
+    }
+    summary.update(
+        action=args.action, quality=quality, train_seconds=round(trained_s, 1),
+        total_seconds=round(time.perf_counter() - started, 1),
+        outputs={name: str(out / name) for name in ("friend.mp4", "friend.webm", "poses.msgpack", "input.mp4", "model.npz", "summary.json")},
+    )
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"Demo done in {summary['total_seconds']} s: {summary['frames']} frames at {summary['fps']} fps "
+          f"(tracking error {quality['tracking_mpjpe_mm']} mm, friend error {quality['friend_mpjpe_mm']} mm).")
+    print(f"Outputs in {out.resolve()}:")
+    for name in ("friend.webm", "friend.mp4", "poses.msgpack", "summary.json", "input.mp4", "model.npz"):
+        print(f"  {out / name}")
+    return 0
