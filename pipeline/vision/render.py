@@ -494,3 +494,118 @@ def soft_shadow(image: np.ndarray, pose: np.ndarray, camera: Camera, stature: fl
     region *= (1.0 - strength * soft)[..., None]
     out[v0:v1, u0:u1] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
     return out
+
+
+def centre_on_floor(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shift a motion so its mean root (pelvis) is over the origin, keeping heights.
+
+    ``positions`` ``(T, 14, 3)`` → (shifted ``(T, 14, 3)``, ``offset`` ``(3,)`` metres with
+    ``shifted = positions + offset``; ``offset[1]`` is 0). Motion capture sits wherever the
+    capture volume was (CMU takes are metres from their origin); the default camera looks at the
+    origin.
+    """
+    positions = np.asarray(positions, dtype=float)
+    root = skeleton.pelvis(positions).mean(axis=0)
+    offset = np.array([-root[0], 0.0, -root[2]])
+    return positions + offset, offset
+
+
+@dataclass
+class RenderedClip:
+    """A rendered motion with its ground truth.
+
+    Attributes
+    ----------
+    frames : ``(T, H, W, 3)`` uint8 BGR video frames (shadow, lighting drift and noise included).
+    masks : ``(T, H, W)`` bool true foreground (the person, no shadow).
+    poses : ``(T, 14, 3)`` the rendered poses, world metres.
+    camera : the camera they were rendered through.
+    background : ``(H, W, 3)`` uint8 BGR clean background (no person, shadow, drift or noise).
+    fps : frames per second.
+    """
+
+    frames: np.ndarray
+    masks: np.ndarray
+    poses: np.ndarray
+    camera: Camera
+    background: np.ndarray
+    fps: float = 30.0
+
+
+def _motion_positions(motion) -> np.ndarray:
+    """``(T, 14, 3)`` canonical positions from an array or a :class:`Motion`, else InputError."""
+    if isinstance(motion, Motion):
+        if motion.joints != skeleton.JOINTS:
+            raise InputError(motion.name or "motion",
+                             f"has {len(motion.joints)} joints ({', '.join(motion.joints)}); rendering needs the "
+                             f"{skeleton.N_JOINTS} canonical joints of pipeline.skeleton, legs included")
+        motion = motion.positions
+    positions = np.asarray(motion, dtype=float)
+    if positions.ndim != 3 or positions.shape[1:] != (skeleton.N_JOINTS, 3) or len(positions) == 0:
+        raise InputError("motion", f"expected (T, {skeleton.N_JOINTS}, 3) canonical joint positions with T ≥ 1, "
+                                   f"got shape {positions.shape}")
+    if not np.isfinite(positions).all():
+        raise InputError("motion", "positions contain NaN or infinite values")
+    return positions
+
+
+def render_frames(motion, camera: Camera, background: np.ndarray, seed: int = 0, shadow: bool = True,
+                  colours: BodyColours | None = None, noise_sigma: float = 2.0, drift: float = 0.03,
+                  fps: float = 30.0, stature: float | None = None, light_dir=DEFAULT_LIGHT_DIR):
+    """Render a motion frame by frame: yields ``(frame (H, W, 3) uint8, mask (H, W) bool)``.
+
+    The streaming form of :func:`render_actor` (same arguments, ``background`` required), for
+    writing long clips without holding them in memory. Per frame: the background, the soft floor
+    shadow, the shaded body, then :func:`scene.apply_sensor_effects` at time ``t / fps``.
+    """
+    from .scene import apply_sensor_effects
+
+    positions = _motion_positions(motion)
+    background = np.asarray(background)
+    if background.shape != (camera.height, camera.width, 3) or background.dtype != np.uint8:
+        raise InputError("background", f"expected a ({camera.height}, {camera.width}, 3) uint8 image to match the camera, "
+                                       f"got {background.shape} {background.dtype}")
+    if not fps > 0:
+        raise InputError("fps", f"must be positive, got {fps}")
+    stature = skeleton.height(positions) if stature is None else stature
+    stature = _stature(positions[0], stature)
+    colours = BodyColours() if colours is None else colours
+    rng = np.random.default_rng(seed)
+    for i, pose in enumerate(positions):
+        image = soft_shadow(background, pose, camera, stature, light_dir=light_dir) if shadow else background
+        image, mask, _ = render_body(image, pose, camera, colours, stature, light_dir)
+        yield apply_sensor_effects(image, i / fps, rng, drift=drift, noise_sigma=noise_sigma), mask
+
+
+def render_actor(motion, camera: Camera, background: np.ndarray | None = None, seed: int = 0, shadow: bool = True,
+                 colours: BodyColours | None = None, noise_sigma: float = 2.0, drift: float = 0.03,
+                 fps: float = 30.0, stature: float | None = None, light_dir=DEFAULT_LIGHT_DIR) -> RenderedClip:
+    """Render a person moving by ``motion`` into a video with its ground truth.
+
+    Parameters
+    ----------
+    motion : ``(T, 14, 3)`` canonical joint positions (world metres) or a :class:`Motion` of them,
+        placed as given (see :func:`centre_on_floor` to bring capture data in front of the camera).
+    camera : the camera to render through.
+    background : ``(H, W, 3)`` uint8 BGR; default :func:`scene.procedural_room` of the camera and ``seed``.
+    seed : seeds the room (when generated) and the sensor noise.
+    shadow : cast the soft floor shadow (:func:`soft_shadow`).
+    colours : the person's colours (default :class:`BodyColours`).
+    noise_sigma, drift : sensor noise σ (grey levels) and lighting drift amplitude (fraction).
+    fps : frame rate, for the drift's time axis.
+    stature : body height in metres (default: :func:`skeleton.height` over the whole motion, so the
+        cones keep their size from frame to frame).
+    light_dir : world direction toward the light.
+    """
+    from .scene import procedural_room
+
+    positions = _motion_positions(motion)
+    if background is None:
+        background = procedural_room(camera, seed=seed)
+    h, w = camera.height, camera.width
+    frames = np.empty((len(positions), h, w, 3), dtype=np.uint8)
+    masks = np.empty((len(positions), h, w), dtype=bool)
+    for i, (frame, mask) in enumerate(render_frames(positions, camera, background, seed, shadow, colours,
+                                                    noise_sigma, drift, fps, stature, light_dir)):
+        frames[i], masks[i] = frame, mask
+    return RenderedClip(frames, masks, positions.copy(), camera, np.asarray(background).copy(), float(fps))
