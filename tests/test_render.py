@@ -399,3 +399,13 @@ def test_a_single_bvh_has_no_person_b(tmp_path, shared_data, capsys):
     path = str(shared_data / "cmu-mocap" / "18_01.bvh")
     assert main(["render-actor", "--motion", path, "--person", "B", "--out", str(tmp_path / "o")]) == 2
     assert "no person B" in capsys.readouterr().err
+
+
+def test_body_depth_is_the_renderers_depth(camera, room):
+    pose = _reaching_pose(root=(0.4, 0.3))
+    _, mask, depth = render.render_body(room, pose, camera)
+    np.testing.assert_array_equal(render.body_depth(pose, camera), depth)
+    # Used as a depth buffer it hides exactly the parts behind that body.
+    behind = skeleton.rest_pose(1.75, root=(0.3, -1.0))
+    _, hidden_mask, _ = render.render_body(room, behind, camera, depth_buffer=render.body_depth(pose, camera))
+    np.testing.assert_array_equal(hidden_mask, render.project_silhouette(behind, camera) & ~mask)

@@ -428,6 +428,14 @@ def project_silhouette(pose: np.ndarray, camera: Camera, stature: float | None =
     return _zbuffer(body_primitives(pose, _stature(pose, stature)), camera, None, keep_surface=False).mask
 
 
+def body_depth(pose: np.ndarray, camera: Camera, stature: float | None = None) -> np.ndarray:
+    """Depth of the body's front surface, ``(H, W)`` float32 metres along the optical axis, ``inf``
+    where the body is not; e.g. the tracked person's depth, to pass as ``depth_buffer`` when
+    compositing someone else into real footage."""
+    pose = _check_pose(pose)
+    return _zbuffer(body_primitives(pose, _stature(pose, stature)), camera, None, keep_surface=False).depth
+
+
 def floor_shadow(pose: np.ndarray, light_dir=DEFAULT_LIGHT_DIR) -> np.ndarray:
     """Joints ``(14, 3)`` projected onto the floor y = 0 along ``light_dir`` (toward the light)."""
     light = _unit(light_dir)
