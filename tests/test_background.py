@@ -232,3 +232,25 @@ def test_wallflower_camouflage_f1(shared_data):
     scores = mask_scores(mask, truth)  # evaluate 251
     print(f"Wallflower Camouflage, Horprasert at frame 251: {scores}")
     assert scores["f1"] > 0.9  # measured 0.986
+
+
+def test_eval_scores_every_method_on_a_sequence(scene):
+    from service.commands.background import Sequence, evaluate
+
+    training, tests = scene
+    frames = np.stack([frame for frame, _, _ in tests])
+    truth = {i: obj for i, (_, obj, _) in enumerate(tests) if i != 0}  # frame 0 run but not scored
+    report = evaluate(Sequence("synthetic", training, frames, truth))
+    assert set(report) == set(METHODS)
+    for scores in report.values():
+        assert set(scores) == {"f1", "precision", "recall", "fps"} and scores["fps"] > 0
+        assert 0 <= scores["f1"] <= 1
+    assert report["horprasert"]["f1"] > 0.9
+
+
+def test_wallflower_sequence_follows_the_protocol(shared_data):
+    from service.commands.background import wallflower_sequence
+
+    sequence = wallflower_sequence(shared_data / "video" / "wallflower-camouflage")
+    assert sequence.background.shape == (200, 120, 160, 3) and len(sequence.frames) == 52
+    assert list(sequence.truth) == [51] and 0.5 < sequence.truth[51].mean() < 0.6  # about 54% foreground
