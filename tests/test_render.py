@@ -388,6 +388,9 @@ def test_render_actor_command_rejects_bad_input(tmp_path, capsys):
                  "--out", str(tmp_path / "o4")]) == 2
     assert "bad.png" in capsys.readouterr().err
 
+    assert main(["render-actor", "--motion", str(tmp_path / "take.npz"), "--size", "161x121", "--out", str(tmp_path / "o6")]) == 2
+    assert "even" in capsys.readouterr().err
+
     with pytest.raises(SystemExit) as exc:
         main(["render-actor", "--motion", str(tmp_path / "take.npz"), "--size", "320by240", "--out", str(tmp_path / "o5")])
     assert exc.value.code == 2

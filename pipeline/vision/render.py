@@ -4,7 +4,9 @@ The body is a set of *primitives*, each a truncated cone between two points with
 either end (metres) and, per end, a flat or a rounded (spherical) cap. The 16 segments of
 :data:`pipeline.skeleton.SEGMENTS` give 16 primitives (radii ``SEGMENT_RADII × stature``), except
 that the ``head`` segment is drawn as a neck cone plus a sphere of the head radius whose top is
-the crown vertex. Rounded caps at the limb joints make the segments join without gaps.
+the crown vertex. Rounded caps at the limb joints make the segments join without gaps, and
+three filler cones inside the torso close the notch the two trunk cones leave above the pelvis
+(the outline is unchanged). :func:`body_primitives` lists them for one pose.
 
 Each primitive is rasterised only inside its bounding box, vectorised over pixels, as a
 screen-space impostor: for a pixel, ``s`` is its position along the projected axis, ``d`` its
@@ -27,7 +29,8 @@ RGB, the way people write colours. Depth is metres along the camera's optical ax
 
 :func:`soft_shadow` darkens the floor (the plane y = 0) where the body's shadow falls along the
 light direction, before the body is drawn; :func:`project_silhouette` is the true foreground
-mask (no shadow); :func:`render_actor` renders a whole motion into a :class:`RenderedClip`.
+mask (no shadow) and :func:`body_depth` the body's depth alone; :func:`render_actor` renders a
+whole motion into a :class:`RenderedClip` (:func:`render_frames` streams it frame by frame).
 """
 
 from __future__ import annotations

@@ -66,6 +66,9 @@ def _background(path: str | None, camera: Camera, seed: int) -> np.ndarray:
 
 def render_actor(args) -> int:
     width, height = args.size
+    if width % 2 or height % 2:
+        # MPEG-4 encoders drop an odd last row/column, so the video would not match the masks.
+        raise InputError("--size", f"width and height must be even for MPEG-4 video, got {width}x{height}")
     motion = _choose_motion(args.motion, args.take, args.person)
     positions, offset = render.centre_on_floor(motion.positions)
     camera = Camera.default(width, height)
