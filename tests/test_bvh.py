@@ -227,6 +227,9 @@ GOOD = _bvh("Zrotation Yrotation Xrotation", "1 0 0", ["0 0 0 0 0 0", "1 2 3 4 5
     ("", "file ends early: expected HIERARCHY", None),
     ("x y z\n1 2 3\n", "expected HIERARCHY", 1),
     (GOOD.split("MOTION")[0], "file ends early: expected MOTION", 15),
+    (GOOD.split("Frames")[0] + "Frames: 0\nFrame Time: 0.5\n", "no frames", 17),
+    (GOOD.replace("      OFFSET 0 2 0", "      OFFSET 0 2 0\n      CHANNELS 1 Xrotation"), "CHANNELS in an End Site", 13),
+    (GOOD.replace("  JOINT Child\n  {", "  JOINT Child\n  ("), "expected '{' after JOINT", 7),
 ])
 def test_malformed_bvh_names_file_line_and_problem(tmp_path, text, problem, line):
     path = tmp_path / "bad.bvh"

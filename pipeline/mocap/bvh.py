@@ -172,9 +172,19 @@ def read_bvh(path: str | Path) -> BvhClip:
     """
     path = str(path)
     lines = _Lines(path, _read_text(path))
+    hierarchy = _read_hierarchy(lines)
+    frame_time, values = _read_motion(lines, hierarchy.n_channels)
+    return BvhClip(path, hierarchy, frame_time, values)
+
+
+def _read_hierarchy(lines: _Lines) -> BvhHierarchy:
+    path = lines.path
     tokens, line = lines.next("HIERARCHY")
     if tokens[0].upper() != "HIERARCHY":
         raise InputError(path, f"expected HIERARCHY at the start of a BVH file, found {tokens[0]!r}", line=line)
+    tokens, line = lines.next("ROOT")
+    if tokens[0].upper() != "ROOT":
+        raise InputError(path, f"expected ROOT, found {tokens[0]!r}", line=line)
 
     names: list[str] = []
     parents: list[int] = []
@@ -182,57 +192,37 @@ def read_bvh(path: str | Path) -> BvhClip:
     channels: list[tuple[str, ...]] = []
     is_end: list[bool] = []
     stack: list[int] = []  # indices of the joints whose braces are open
-    tokens, line = lines.next("ROOT")
-    if tokens[0].upper() != "ROOT":
-        raise InputError(path, f"expected ROOT, found {tokens[0]!r}", line=line)
-    pending: tuple[str, int] | None = (tokens[0].upper(), line)  # a joint whose '{' is next
-    pending_name = " ".join(tokens[1:]) or "root"
+    opening: tuple[str, str] | None = ("ROOT", " ".join(tokens[1:]) or "root")  # (kind, name) whose '{' comes next
     while True:
-        if pending is not None:
-            kind, at = pending
+        if opening is not None:
+            kind, name = opening
             tokens, line = lines.next("'{'")
             if tokens != ["{"]:
                 raise InputError(path, f"expected '{{' after {kind}, found {' '.join(tokens)!r}", line=line)
             parent = stack[-1] if stack else -1
-            names.append(f"{names[parent]}_End" if kind == "END" else pending_name)
-            is_end.append(kind == "END")
+            names.append(f"{names[parent]}_End" if kind == "End Site" else name)
+            is_end.append(kind == "End Site")
             parents.append(parent)
             offsets.append([])
             channels.append(())
             stack.append(len(names) - 1)
-            pending = None
+            opening = None
         tokens, line = lines.next("OFFSET, CHANNELS, JOINT, End Site or '}'")
         keyword = tokens[0].upper()
-        current = stack[-1] if stack else None
+        current = stack[-1]
         if keyword == "OFFSET":
-            if current is None or len(tokens) != 4:
+            if len(tokens) != 4:
                 raise InputError(path, "expected OFFSET x y z inside a joint", line=line)
             offsets[current] = _floats(path, tokens[1:], line, "OFFSET")
         elif keyword == "CHANNELS":
-            if current is None or is_end[current]:
-                raise InputError(path, "CHANNELS outside a joint (End Sites have none)", line=line)
-            try:
-                count = int(tokens[1])
-            except (IndexError, ValueError):
-                raise InputError(path, "expected CHANNELS n name...", line=line) from None
-            listed = tuple(t.lower() for t in tokens[2:])
-            if count != len(listed):
-                raise InputError(path, f"CHANNELS declares {count} channels but names {len(listed)}", line=line)
-            unknown = [t for t in listed if t not in _CHANNELS]
-            if unknown:
-                raise InputError(path, f"unknown channel {unknown[0]!r} (expected Xposition..Zrotation)", line=line)
-            channels[current] = listed
-        elif keyword == "JOINT":
-            if current is None or is_end[current]:
-                raise InputError(path, "JOINT outside a joint (End Sites have no children)", line=line)
-            pending, pending_name = ("JOINT", line), " ".join(tokens[1:]) or f"joint{len(names)}"
-        elif keyword == "END":
-            if current is None or is_end[current]:
-                raise InputError(path, "End Site outside a joint", line=line)
-            pending = ("END", line)
+            if is_end[current]:
+                raise InputError(path, "CHANNELS in an End Site (End Sites have none)", line=line)
+            channels[current] = _channels(path, tokens, line)
+        elif keyword in ("JOINT", "END"):
+            if is_end[current]:
+                raise InputError(path, f"{tokens[0]} inside an End Site (End Sites have no children)", line=line)
+            opening = ("JOINT", " ".join(tokens[1:]) or f"joint{len(names)}") if keyword == "JOINT" else ("End Site", "")
         elif keyword == "}":
-            if not stack:
-                raise InputError(path, "unbalanced '}'", line=line)
             closed = stack.pop()
             if len(offsets[closed]) != 3:
                 raise InputError(path, f"joint {names[closed]!r} has no OFFSET", line=line)
@@ -243,6 +233,26 @@ def read_bvh(path: str | Path) -> BvhClip:
         else:
             raise InputError(path, f"unexpected {tokens[0]!r} in the hierarchy", line=line)
 
+    first = np.concatenate([[0], np.cumsum([len(c) for c in channels])[:-1]]).astype(int)
+    return BvhHierarchy(tuple(names), tuple(parents), np.array(offsets, dtype=float), tuple(channels), tuple(int(f) for f in first))
+
+
+def _channels(path: str, tokens: list[str], line: int) -> tuple[str, ...]:
+    try:
+        count = int(tokens[1])
+    except (IndexError, ValueError):
+        raise InputError(path, "expected CHANNELS n name...", line=line) from None
+    listed = tuple(t.lower() for t in tokens[2:])
+    if count != len(listed):
+        raise InputError(path, f"CHANNELS declares {count} channels but names {len(listed)}", line=line)
+    unknown = [t for t in listed if t not in _CHANNELS]
+    if unknown:
+        raise InputError(path, f"unknown channel {unknown[0]!r} (expected Xposition..Zrotation)", line=line)
+    return listed
+
+
+def _read_motion(lines: _Lines, n_channels: int) -> tuple[float, np.ndarray]:
+    path = lines.path
     tokens, line = lines.next("MOTION")
     if tokens[0].upper() == "ROOT":
         raise InputError(path, "a second ROOT: only one root per file is supported", line=line)
@@ -252,6 +262,8 @@ def read_bvh(path: str | Path) -> BvhClip:
     if len(tokens) != 2 or tokens[0].lower() != "frames:" or not tokens[1].isdigit():
         raise InputError(path, f"expected 'Frames: N', found {' '.join(tokens)!r}", line=line)
     n_frames = int(tokens[1])
+    if n_frames == 0:
+        raise InputError(path, "no frames ('Frames: 0')", line=line)
     tokens, line = lines.next("Frame Time: t")
     if len(tokens) != 3 or [t.lower() for t in tokens[:2]] != ["frame", "time:"]:
         raise InputError(path, f"expected 'Frame Time: seconds', found {' '.join(tokens)!r}", line=line)
@@ -259,12 +271,6 @@ def read_bvh(path: str | Path) -> BvhClip:
     if not frame_time > 0:
         raise InputError(path, f"Frame Time must be positive, got {frame_time}", line=line)
 
-    first, column = [], 0
-    for c in channels:
-        first.append(column)
-        column += len(c)
-    hierarchy = BvhHierarchy(tuple(names), tuple(parents), np.array(offsets, dtype=float), tuple(channels), tuple(first))
-    n_channels = hierarchy.n_channels
     values = np.empty((n_frames, n_channels))
     for f in range(n_frames):
         try:
@@ -274,12 +280,10 @@ def read_bvh(path: str | Path) -> BvhClip:
         if len(tokens) != n_channels:
             raise InputError(path, f"frame {f + 1} has {len(tokens)} values, the hierarchy has {n_channels} channels", line=line)
         values[f] = _floats(path, tokens, line, f"frame {f + 1}")
-    rest = [i + 1 for i in range(lines.pos, len(lines.lines)) if lines.lines[i].strip()]
-    if rest:
-        raise InputError(path, f"more frame lines than 'Frames: {n_frames}' declares", line=rest[0])
-    if n_frames == 0:
-        raise InputError(path, "no frames ('Frames: 0')")
-    return BvhClip(path, hierarchy, frame_time, values)
+    extra = next((i + 1 for i in range(lines.pos, len(lines.lines)) if lines.lines[i].strip()), None)
+    if extra is not None:
+        raise InputError(path, f"more frame lines than 'Frames: {n_frames}' declares", line=extra)
+    return frame_time, values
 
 
 def axis_rotation(axis: int, degrees: np.ndarray) -> np.ndarray:
