@@ -128,27 +128,31 @@ class MaskCleanup:
             padded = cv2.copyMakeBorder(image, r, r, r, r, cv2.BORDER_CONSTANT, value=0)
             image = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, _disk(r))[r:-r, r:-r]
         if self.min_blob_area:
-            count, labels, stats, _ = cv2.connectedComponentsWithStats(image, connectivity=8)
-            keep = stats[:, cv2.CC_STAT_AREA] >= self.min_blob_area
-            keep[0] = False
-            image = keep[labels].astype(np.uint8)
+            image = self._remove_small_blobs(image)
         if self.max_hole_area != 0:
             image = self._fill_holes(image)
         return image.astype(bool)
 
+    def _remove_small_blobs(self, image: np.ndarray) -> np.ndarray:
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(image, connectivity=8)
+        keep = (stats[:, cv2.CC_STAT_AREA] >= self.min_blob_area).astype(np.uint8)
+        keep[0] = 0
+        if keep[1:].all():
+            return image
+        return np.take(keep, labels)
+
     def _fill_holes(self, image: np.ndarray) -> np.ndarray:
-        background = (image == 0).astype(np.uint8)
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(background, connectivity=4)
-        left, top = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
-        right = left + stats[:, cv2.CC_STAT_WIDTH]
-        bottom = top + stats[:, cv2.CC_STAT_HEIGHT]
-        height, width = image.shape
-        touches_border = (left == 0) | (top == 0) | (right == width) | (bottom == height)
-        hole = ~touches_border
-        if self.max_hole_area is not None:
-            hole &= stats[:, cv2.CC_STAT_AREA] <= self.max_hole_area
-        hole[0] = False  # label 0 is the foreground of the original mask
-        return np.where(hole[labels], np.uint8(1), image)
+        # Flood the background from a one-pixel frame around the image: what stays unflooded
+        # is enclosed by the foreground (4-connected background, 8-connected foreground).
+        flooded = cv2.copyMakeBorder(image, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+        cv2.floodFill(flooded, None, (0, 0), 1)
+        holes = (flooded[1:-1, 1:-1] == 0).astype(np.uint8)
+        if self.max_hole_area is not None and holes.any():
+            _, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=4)
+            small = (stats[:, cv2.CC_STAT_AREA] <= self.max_hole_area).astype(np.uint8)
+            small[0] = 0
+            holes = np.take(small, labels)
+        return image | holes
 
 
 NO_CLEANUP = MaskCleanup(open_radius=0, close_radius=0, min_blob_area=0, max_hole_area=0)
