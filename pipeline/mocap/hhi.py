@@ -267,14 +267,16 @@ def load_recording(
     return Interaction(Motion(a, JOINTS, fps, f"{name}/user_1"), Motion(b, JOINTS, fps, f"{name}/user_2"), label, name=name, meta=meta)
 
 
+def _has_user_files(folder: Path) -> bool:
+    return any(_USER_FILE.match(p.name) for p in folder.iterdir())
+
+
 def is_hhi_folder(path: str | Path) -> bool:
-    """True for a dataset root (action folders inside) or one action folder of user files."""
+    """True for one action folder of user files, or a dataset root with such folders inside."""
     path = Path(path)
     if not path.is_dir():
         return False
-    if any(_USER_FILE.match(p.name) for p in path.iterdir()):
-        return True
-    return any((path / action).is_dir() for action in ACTIONS.values())
+    return _has_user_files(path) or any(p.is_dir() and _has_user_files(p) for p in path.iterdir())
 
 
 def load_hhi(
@@ -293,11 +295,11 @@ def load_hhi(
     path = Path(path)
     if not path.is_dir():
         raise InputError(path, "not a folder of two-person text files")
-    if any(_USER_FILE.match(p.name) for p in path.iterdir()):
+    if _has_user_files(path):
         root, folders = path.parent, [path]
     else:
         root = path
-        folders = sorted(p for p in path.iterdir() if p.is_dir() and any(_USER_FILE.match(q.name) for q in p.iterdir()))
+        folders = sorted(p for p in path.iterdir() if p.is_dir() and _has_user_files(p))
         if not folders:
             raise InputError(path, "no action folders with pair_P_rec_R_user_U.txt files")
     if action is not None:
