@@ -254,3 +254,39 @@ def test_wallflower_sequence_follows_the_protocol(shared_data):
     sequence = wallflower_sequence(shared_data / "video" / "wallflower-camouflage")
     assert sequence.background.shape == (200, 120, 160, 3) and len(sequence.frames) == 52
     assert list(sequence.truth) == [51] and 0.5 < sequence.truth[51].mean() < 0.6  # about 54% foreground
+
+
+@pytest.mark.slow
+def test_eval_background_command(capsys, shared_data):
+    import json
+
+    from service.cli import main
+
+    assert main(["eval", "background", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report["sequences"]) == {"rendered_shadows", "wallflower_camouflage"}
+    for results in report["sequences"].values():
+        assert set(results) == set(METHODS)
+        assert all(0 <= r["f1"] <= 1 and r["fps"] > 0 for r in results.values())
+    rendered = report["sequences"]["rendered_shadows"]
+    # Measured 0.999 for Horprasert, MOG2 and KNN (both with shadow detection), 0.86 for GSOC.
+    assert rendered["horprasert"]["f1"] > 0.98
+    assert rendered["horprasert"]["f1"] > rendered["mog2"]["f1"] - 0.01
+    assert report["sequences"]["wallflower_camouflage"]["horprasert"]["f1"] > 0.9
+
+
+@pytest.mark.slow
+def test_shadow_class_is_what_keeps_the_rendered_shadow_out():
+    from service.commands.background import rendered_shadows_sequence
+
+    sequence = rendered_shadows_sequence()
+    model = HorprasertSubtractor().fit(sequence.background)
+    with_shadow, without_shadow = np.zeros(3), np.zeros(3)
+    for i, truth in sequence.truth.items():
+        labels = model.classify(sequence.frames[i])
+        for mask, counts in ((labels == FOREGROUND, with_shadow), (np.isin(labels, (FOREGROUND, SHADOW)), without_shadow)):
+            mask = model.cleanup(mask)
+            counts += (np.count_nonzero(mask & truth), np.count_nonzero(mask), np.count_nonzero(truth))
+    f1 = lambda c: 2 * c[0] / (c[1] + c[2])  # noqa: E731
+    print(f"rendered shadows: Horprasert F1 {f1(with_shadow):.4f}, shadow counted as foreground {f1(without_shadow):.4f}")
+    assert f1(with_shadow) > 0.98 and f1(without_shadow) < f1(with_shadow) - 0.05

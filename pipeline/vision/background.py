@@ -103,10 +103,14 @@ class MaskCleanup:
     3. removal of 8-connected blobs smaller than ``min_blob_area`` pixels (0 = off),
     4. filling of holes (background regions not connected to the image border) of at most
        ``max_hole_area`` pixels (None = every hole, 0 = off).
+
+    The defaults are what measured best on ``vfriend eval background`` (docs/background.md):
+    opening and closing cost more at the body's concave edges (between the legs, under the
+    arms) than they gained; blob removal and hole filling pay on both sequences.
     """
 
-    open_radius: int = 1
-    close_radius: int = 2
+    open_radius: int = 0
+    close_radius: int = 0
     min_blob_area: int = 20
     max_hole_area: int | None = None
 
