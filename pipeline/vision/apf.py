@@ -1,0 +1,367 @@
+"""Annealed particle filter (Deutscher, Blake & Reid 2000) over the cone body, with HMM dynamics.
+
+State of a particle: the floor position of the root ``(x, z)`` (metres), the heading (radians
+about +y, 0 faces +x), the single-person PCA coefficients ``c`` of the body-frame pose
+(:mod:`pipeline.models.features`: forward +x, up +y, the person's left -z, heights absolute),
+and a state ``s`` of the single-person HMM. Its world pose is::
+
+    features.from_body_frame(pca.inverse_transform(c).reshape(14, 3), (x, z), heading)
+
+One frame:
+
+1. **Predict.** Resample the particles by their last weights; move each particle's HMM state
+   along ``transmat_``; pull the coefficients toward the new state's mean and add noise with
+   that state's covariance, ``c' = c + κ(μ_s - c) + σ_dyn L_s z``; move root and heading by the
+   tracker's current velocity plus noise.
+2. **Anneal.** For layers ``m = 1 … M``: weight every particle by ``exp(-β_m cost)`` where
+   ``cost`` is :class:`~pipeline.vision.body_model.Likelihood`'s silhouette cost and ``β_m``
+   is chosen so that the effective number of particles, ``(Σw)² / Σw²``, is
+   ``survival_rate × n_particles`` (Deutscher's survival rate α; solved by a vectorised
+   section search over log β). Between layers, resample and diffuse with noise that shrinks
+   geometrically, layer by layer.
+3. **Estimate.** The final layer's weighted mean pose (world, metres), root, heading (circular
+   mean), coefficients, the most-weighted HMM state, and a confidence: for the estimated pose,
+   the fraction of the silhouette's cells it covers × the fraction of its points that lie on
+   the silhouette.
+
+Initialisation (first frame, after a person reappears, and on recovery): the bottom centre of
+the silhouette back-projected onto the floor gives the root; the silhouette's height against a
+person of ``stature`` standing there is a sanity check (an implausible height widens the root
+spread); headings are spread uniformly over the circle; HMM states are drawn from an even mix
+of ``startprob_`` and the chain's stationary distribution (a person may enter mid-motion), with
+coefficients drawn from those states' Gaussians. The first frame runs ``init_layers`` layers.
+
+Recovery: when the confidence stays below ``recover_below`` for ``recover_after`` frames, the
+particles are re-initialised around the current silhouette. A frame whose silhouette is empty
+gives a NaN pose with confidence 0; the particles only follow the dynamics through it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import skeleton
+from ..errors import InputError
+from ..models import features
+from .body_model import ConeBodyModel, Likelihood, Observation
+from .camera import Camera
+
+
+@dataclass
+class TrackResult:
+    """The tracker's estimate for one frame.
+
+    Attributes
+    ----------
+    pose : ``(14, 3)`` world pose, metres; NaN when no person was seen.
+    root : ``(2,)`` floor position ``(x, z)``, metres; NaN when no person was seen.
+    heading : radians about +y (0 faces +x); NaN when no person was seen.
+    coefficients : ``(K,)`` PCA coefficients of the body-frame pose; NaN when no person was seen.
+    state : the most probable single-person HMM state; -1 when no person was seen.
+    confidence : in [0, 1]; 0 when no person was seen.
+    """
+
+    pose: np.ndarray
+    root: np.ndarray
+    heading: float
+    coefficients: np.ndarray
+    state: int
+    confidence: float
+
+
+def survival_beta(cost: np.ndarray, survival_rate: float, n_grid: int = 32, n_passes: int = 2) -> float:
+    """The annealing exponent β for which weights ``exp(-β cost)`` keep ``survival_rate`` of the particles.
+
+    The survival rate is the effective sample size ``(Σw)² / Σw²`` over the number of
+    particles; it falls monotonically from 1 at β = 0. ``n_passes`` rounds each evaluate
+    ``n_grid`` values of log β at once and keep the bracketing interval (a vectorised
+    bisection; two rounds of 32 fix β to about 1.5 %).
+
+    ``cost``: ``(P,)``. Returns β ≥ 0 (0 when all costs are equal).
+    """
+    excess = cost - cost.min()
+    spread = excess.std()
+    if not spread > 0:
+        return 0.0
+    low, high = np.log(1e-3 / spread), np.log(1e4 / spread)
+    for _ in range(n_passes):
+        betas = np.exp(np.linspace(low, high, n_grid))
+        w = np.exp(-betas[:, None] * excess[None, :])
+        survival = w.sum(axis=1) ** 2 / (w * w).sum(axis=1) / len(cost)
+        k = int(np.count_nonzero(survival >= survival_rate))
+        if k == 0:
+            return float(betas[0])
+        if k == n_grid:
+            return float(betas[-1])
+        low, high = np.log(betas[k - 1]), np.log(betas[k])
+    return float(np.exp(0.5 * (low + high)))
+
+
+def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Indices ``(P,)`` of ``P`` particles drawn in proportion to normalised ``weights`` ``(P,)``."""
+    n = len(weights)
+    positions = (rng.random() + np.arange(n)) / n
+    return np.minimum(np.searchsorted(np.cumsum(weights), positions), n - 1)
+
+
+def _stationary(transmat: np.ndarray) -> np.ndarray:
+    """Stationary distribution of a Markov chain ``(S, S)``: the left eigenvector of eigenvalue 1."""
+    values, vectors = np.linalg.eig(transmat.T)
+    p = np.abs(np.real(vectors[:, np.argmin(np.abs(values - 1.0))]))
+    return p / p.sum()
+
+
+class AnnealedParticleFilter:
+    """Track one person's 3D pose in a sequence of binary silhouettes from one camera.
+
+    Parameters
+    ----------
+    pca : fitted single-person PCA of body-frame poses flattened to ``(42,)``: ``mean_ (42,)``,
+        ``components_ (K, 42)``, ``inverse_transform(Z (N, K)) -> (N, 42)``.
+    hmm : single-person Gaussian HMM in the PCA-coefficient space: ``startprob_ (S,)``,
+        ``transmat_ (S, S)``, ``means_ (S, K)``, ``covars_ (S, K, K)`` (or ``(S, K)`` diagonal).
+    camera : the camera that saw the silhouettes.
+    stature : the person's height in metres (cone radii, initial sanity check).
+    n_layers, n_particles : annealing layers and particles per layer (the paper: 10 × 256).
+    survival_rate : fraction of particles each layer keeps (Deutscher's α).
+    random_state : seed or ``numpy.random.Generator``.
+    pull : κ, how far a particle's coefficients move toward its HMM state's mean per frame.
+    dynamics_noise : σ_dyn, the per-frame coefficient noise in units of the state's std.
+    root_noise, heading_noise : per-frame noise of the root (metres) and heading (radians).
+    diffusion : layer-1 diffusion, as a multiple of the per-frame noises above.
+    diffusion_decay : factor by which the diffusion shrinks from one layer to the next.
+    velocity_damping : fraction of the last frame's root and heading change carried forward.
+    init_layers : layers of each annealing run when (re-)initialising (default ``n_layers``).
+    init_headings : heading sectors searched when (re-)initialising, one annealing run each.
+    init_root_spread : std of the initial root around the back-projected foot point, metres.
+    recover_below, recover_after : re-initialise after ``recover_after`` frames in a row with
+        confidence below ``recover_below``.
+    working_width : width of the likelihood's internal maps (see :class:`Observation`).
+    body : a :class:`ConeBodyModel` to use instead of the default one of ``stature``.
+    """
+
+    def __init__(self, pca, hmm, camera: Camera, stature: float = 1.75, n_layers: int = 10,
+                 n_particles: int = 256, survival_rate: float = 0.5, random_state=None, *,
+                 pull: float = 0.3, dynamics_noise: float = 0.5, root_noise: float = 0.03,
+                 heading_noise: float = 0.06, diffusion: float = 1.5, diffusion_decay: float = 0.75,
+                 velocity_damping: float = 0.7, init_layers: int | None = None, init_headings: int = 8,
+                 init_root_spread: float = 0.15,
+                 recover_below: float = 0.45, recover_after: int = 3, working_width: int = 160,
+                 body: ConeBodyModel | None = None):
+        if n_layers < 1:
+            raise InputError("n_layers", f"must be at least 1, got {n_layers}")
+        if n_particles < 2:
+            raise InputError("n_particles", f"must be at least 2, got {n_particles}")
+        if not 0.0 < survival_rate < 1.0:
+            raise InputError("survival_rate", f"must be between 0 and 1 (exclusive), got {survival_rate}")
+        if not stature > 0:
+            raise InputError("stature", f"must be a positive height in metres, got {stature}")
+        self.pca, self.hmm, self.camera = pca, hmm, camera
+        self.stature = float(stature)
+        self.n_layers, self.n_particles, self.survival_rate = int(n_layers), int(n_particles), float(survival_rate)
+        self.random_state = random_state
+        self.pull, self.dynamics_noise = float(pull), float(dynamics_noise)
+        self.root_noise, self.heading_noise = float(root_noise), float(heading_noise)
+        self.diffusion, self.diffusion_decay = float(diffusion), float(diffusion_decay)
+        self.velocity_damping = float(velocity_damping)
+        self.init_layers = self.n_layers if init_layers is None else int(init_layers)
+        if init_headings < 1:
+            raise InputError("init_headings", f"must be at least 1, got {init_headings}")
+        self.init_headings = int(init_headings)
+        self.init_root_spread = float(init_root_spread)
+        self.recover_below, self.recover_after = float(recover_below), int(recover_after)
+        self.working_width = int(working_width)
+        self.body = body if body is not None else ConeBodyModel(self.stature)
+        self.likelihood = Likelihood(self.body)
+        self._check_models()
+        self.reset()
+
+    def _check_models(self) -> None:
+        mean = np.asarray(self.pca.mean_, float)
+        components = np.asarray(self.pca.components_, float)
+        if mean.shape != (skeleton.N_JOINTS * 3,) or components.ndim != 2 or components.shape[1] != mean.size:
+            raise InputError("pca", f"expected mean_ ({skeleton.N_JOINTS * 3},) and components_ (K, "
+                                    f"{skeleton.N_JOINTS * 3}), got {mean.shape} and {components.shape}")
+        k = components.shape[0]
+        means = np.asarray(self.hmm.means_, float)
+        n_states = means.shape[0]
+        transmat = np.asarray(self.hmm.transmat_, float)
+        startprob = np.asarray(self.hmm.startprob_, float)
+        covars = np.asarray(self.hmm.covars_, float)
+        if means.shape != (n_states, k):
+            raise InputError("hmm.means_", f"expected (S, {k}) to match the PCA's {k} components, got {means.shape}")
+        if transmat.shape != (n_states, n_states) or startprob.shape != (n_states,):
+            raise InputError("hmm.transmat_", f"expected transmat_ ({n_states}, {n_states}) and startprob_ "
+                                              f"({n_states},), got {transmat.shape} and {startprob.shape}")
+        if covars.shape == (n_states, k):
+            covars = covars[:, :, None] * np.eye(k)
+        if covars.shape != (n_states, k, k):
+            raise InputError("hmm.covars_", f"expected ({n_states}, {k}, {k}) or ({n_states}, {k}), got {covars.shape}")
+        self._means = means
+        # Cholesky factors of the state covariances (tiny jitter keeps singular ones usable).
+        jitter = 1e-9 * np.maximum(np.trace(covars, axis1=1, axis2=2) / k, 1e-12)
+        self._chol = np.linalg.cholesky(covars + jitter[:, None, None] * np.eye(k))
+        self._cumulative = np.cumsum(transmat / transmat.sum(axis=1, keepdims=True), axis=1)
+        entry = 0.5 * startprob / startprob.sum() + 0.5 * _stationary(transmat)
+        self._entry_cumulative = np.cumsum(entry / entry.sum())
+        self.n_components, self.n_states = k, n_states
+
+    # -- public API --------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget the track: the next frame initialises from its silhouette. Re-seeds the generator."""
+        self._rng = np.random.default_rng(self.random_state)
+        self._initialised = False
+        self._low_frames = 0
+        self._velocity = np.zeros(2)
+        self._turn = 0.0
+        self._last: TrackResult | None = None
+        self.root = np.zeros((self.n_particles, 2))
+        self.heading = np.zeros(self.n_particles)
+        self.coefficients = np.zeros((self.n_particles, self.n_components))
+        self.states = np.zeros(self.n_particles, dtype=np.intp)
+        self.weights = np.full(self.n_particles, 1.0 / self.n_particles)
+
+    def step(self, silhouette: np.ndarray) -> TrackResult:
+        """Track one frame: ``silhouette`` ``(H, W)`` bool at the camera's size → :class:`TrackResult`."""
+        obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.working_width)
+        if obs.empty:
+            if self._initialised:
+                self._predict()
+            self._low_frames += 1
+            self._last = None
+            self._velocity[:] = 0.0
+            self._turn = 0.0
+            return self._nobody()
+        if not self._initialised or self._low_frames >= self.recover_after:
+            result = self._initialise_on(obs)
+        else:
+            self._predict()
+            self._anneal(obs, self.n_layers)
+            result = self._estimate(obs)
+            if result.confidence < self.recover_below and self._low_frames + 1 >= self.recover_after:
+                result = self._initialise_on(obs)
+        self._low_frames = self._low_frames + 1 if result.confidence < self.recover_below else 0
+        self._update_velocity(result)
+        return result
+
+    def track(self, silhouettes) -> list[TrackResult]:
+        """Track a sequence: an iterable of ``(H, W)`` bool silhouettes → one result per frame."""
+        return [self.step(s) for s in silhouettes]
+
+    def poses(self, root: np.ndarray, heading: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+        """World poses ``(P, 14, 3)`` of particles: root ``(P, 2)``, heading ``(P,)``, coefficients ``(P, K)``."""
+        local = np.asarray(self.pca.inverse_transform(coefficients)).reshape(-1, skeleton.N_JOINTS, 3)
+        return features.from_body_frame(local, root, heading)
+
+    # -- the filter --------------------------------------------------------------------------
+
+    def _initialise_on(self, obs: Observation) -> TrackResult:
+        """Search ``init_headings`` heading sectors, each with its own annealing run; keep the best."""
+        best, best_cost = None, np.inf
+        sectors = np.linspace(-np.pi, np.pi, self.init_headings, endpoint=False)
+        for centre in sectors:
+            self._scatter(obs, centre, np.pi / self.init_headings)
+            cost = self._anneal(obs, self.init_layers)
+            if cost < best_cost:
+                best_cost = cost
+                best = (self.root, self.heading, self.coefficients, self.states, self.weights)
+        self.root, self.heading, self.coefficients, self.states, self.weights = best
+        self._velocity[:] = 0.0
+        self._turn = 0.0
+        self._last = None
+        self._initialised = True
+        return self._estimate(obs)
+
+    def _scatter(self, obs: Observation, heading: float, heading_spread: float) -> None:
+        """Spread the particles around the person the silhouette shows, facing ``heading ± heading_spread``."""
+        n, rng = self.n_particles, self._rng
+        foot = self.camera.back_project_floor(obs.bottom_centre)
+        spread = self.init_root_spread
+        if not self._plausible_height(foot, obs.pixel_height):
+            spread *= 3.0
+        self.root = foot[[0, 2]] + spread * rng.standard_normal((n, 2))
+        self.heading = heading + rng.uniform(-heading_spread, heading_spread, n)
+        self.states = np.minimum(np.searchsorted(self._entry_cumulative, rng.random(n)), self.n_states - 1)
+        self.coefficients = self._means[self.states] + self._state_noise(self.states, 1.0)
+        self.weights = np.full(n, 1.0 / n)
+
+    def _plausible_height(self, foot: np.ndarray, pixel_height: float) -> bool:
+        """Whether a silhouette ``pixel_height`` tall fits a person of ``stature`` standing at ``foot``."""
+        top = foot + np.array([0.0, self.stature, 0.0])
+        uv, depth = self.camera.project(np.stack([foot, top]))
+        if np.any(depth <= 0):
+            return False
+        expected = abs(uv[0, 1] - uv[1, 1])
+        return 0.6 * expected <= pixel_height <= 1.4 * expected
+
+    def _state_noise(self, states: np.ndarray, scale: float) -> np.ndarray:
+        """Noise ``(P, K)`` with covariance ``scale² × covars_[state]`` for each particle."""
+        z = self._rng.standard_normal((len(states), self.n_components))
+        return scale * np.einsum("pij,pj->pi", self._chol[states], z)
+
+    def _predict(self) -> None:
+        """Resample by the last weights and move every particle one frame with the dynamics."""
+        n, rng = self.n_particles, self._rng
+        keep = systematic_resample(self.weights, rng)
+        self.root, self.heading = self.root[keep], self.heading[keep]
+        self.coefficients, states = self.coefficients[keep], self.states[keep]
+        # HMM transition: the first state whose cumulative probability exceeds a uniform draw.
+        draw = rng.random(n)
+        states = np.minimum(np.count_nonzero(self._cumulative[states] < draw[:, None], axis=1), self.n_states - 1)
+        self.states = states
+        self.coefficients = (self.coefficients + self.pull * (self._means[states] - self.coefficients)
+                             + self._state_noise(states, self.dynamics_noise))
+        self.root = self.root + self._velocity + self.root_noise * rng.standard_normal((n, 2))
+        self.heading = self.heading + self._turn + self.heading_noise * rng.standard_normal(n)
+        self.weights = np.full(n, 1.0 / n)
+
+    def _diffuse(self, scale: float) -> None:
+        n, rng = self.n_particles, self._rng
+        self.coefficients = self.coefficients + self._state_noise(self.states, scale * self.dynamics_noise)
+        self.root = self.root + (scale * self.root_noise) * rng.standard_normal((n, 2))
+        self.heading = self.heading + (scale * self.heading_noise) * rng.standard_normal(n)
+
+    def _anneal(self, obs: Observation, n_layers: int) -> float:
+        """Run ``n_layers`` annealing layers on ``obs``; leaves the final layer's weights.
+
+        Returns the final layer's weighted mean cost.
+        """
+        scale = self.diffusion
+        for layer in range(n_layers):
+            cost = self.likelihood(self.poses(self.root, self.heading, self.coefficients), obs)
+            beta = survival_beta(cost, self.survival_rate)
+            w = np.exp(-beta * (cost - cost.min()))
+            self.weights = w / w.sum()
+            if layer < n_layers - 1:
+                keep = systematic_resample(self.weights, self._rng)
+                self.root, self.heading = self.root[keep], self.heading[keep]
+                self.coefficients, self.states = self.coefficients[keep], self.states[keep]
+                self._diffuse(scale)
+                scale *= self.diffusion_decay
+        return float(self.weights @ cost)
+
+    def _estimate(self, obs: Observation) -> TrackResult:
+        w = self.weights
+        poses = self.poses(self.root, self.heading, self.coefficients)
+        pose = np.einsum("p,pjk->jk", w, poses)
+        root = w @ self.root
+        heading = float(np.arctan2(w @ np.sin(self.heading), w @ np.cos(self.heading)))
+        coefficients = w @ self.coefficients
+        state = int(np.argmax(np.bincount(self.states, weights=w, minlength=self.n_states)))
+        terms = self.likelihood.terms(pose[None], obs)
+        confidence = float(np.clip(terms.coverage[0] * (1.0 - terms.inside[0]), 0.0, 1.0))
+        return TrackResult(pose, root, heading, coefficients, state, confidence)
+
+    def _update_velocity(self, result: TrackResult) -> None:
+        if self._last is not None:
+            self._velocity = self.velocity_damping * (result.root - self._last.root)
+            turn = np.angle(np.exp(1j * (result.heading - self._last.heading)))
+            self._turn = self.velocity_damping * float(turn)
+        self._last = result
+
+    def _nobody(self) -> TrackResult:
+        nan = np.full((skeleton.N_JOINTS, 3), np.nan)
+        return TrackResult(nan, np.full(2, np.nan), float("nan"), np.full(self.n_components, np.nan), -1, 0.0)

@@ -1,0 +1,559 @@
+"""The cone body model and its silhouette likelihood, vectorised over particles.
+
+The body is the paper's 14 vertices joined by 16 truncated cones (:mod:`pipeline.skeleton`,
+radii ``SEGMENT_RADII × stature``). A cone projects, approximately, to a trapezoid: its axis
+between the two projected vertices, its half-width at each end the cone radius times the
+focal length over the vertex depth. The model is compared with a binary silhouette through a
+fixed set of sample points in every projected cone:
+
+- **interior points** on a grid ``u ∈ (0, 1)`` along the axis × ``v ∈ (-1, 1)`` across it;
+- **outline points** at ``v = ±1`` along the cones that form the body's visible outline
+  (head, limbs, flanks).
+
+The cost of a pose (0 = perfect, 1 = nothing matches) is a weighted mean of four terms, each
+in [0, 1]:
+
+``inside``
+    the model should lie inside the silhouette: the mean, over interior points, of the
+    distance to the nearest foreground pixel, capped and divided by the cap (0 on the
+    foreground: a soft "fraction of model points off the silhouette" that still slopes
+    toward the silhouette when the model is far from it);
+``coverage``
+    the silhouette should be explained by the model: one minus the fraction of the
+    silhouette's coarse cells (about 24 over the person's height) that hold at least one
+    interior point. A model that fits only part of the silhouette — arms folded into the
+    torso, legs together when they are apart — is penalised here;
+``edge``
+    the model's outline should lie on the silhouette's boundary: the mean, over outline
+    points, of the capped distance to the boundary;
+``extent``
+    the model's image extent (leftmost, topmost, rightmost, lowest point: the vertices
+    widened by their cone radius, the crown as a point) should match the silhouette's
+    bounding box; the mean of the four capped differences. Measured in continuous pixel
+    coordinates, it is the sharpest cue to the distance from the camera (where the feet
+    meet the floor, how tall the person looks) that a single view gives.
+
+Everything that depends only on the frame (downscaling, the two distance transforms, the
+coverage cells, the bounding box) is computed once per frame in :class:`Observation`;
+:class:`Likelihood` then evaluates all particles with a fixed number of array operations and
+no Python loop over particles or segments. :func:`cost_reference` computes the same cost for
+one pose the straightforward way (a loop over cones), for tests and as the speed baseline.
+
+Units: poses in metres (world frame, y up); pixel coordinates follow OpenCV (x right, y
+down, the pixel in row ``i``, column ``j`` centred at ``(j, i)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .. import skeleton
+from ..errors import InputError
+from .camera import Camera
+
+#: Cones whose sides form the visible outline of the body (the torso's inner cones do not).
+OUTLINE_SEGMENTS: tuple[str, ...] = (
+    "head",
+    "left_upper_arm", "left_forearm", "right_upper_arm", "right_forearm",
+    "left_flank", "right_flank",
+    "left_thigh", "left_shank", "right_thigh", "right_shank",
+)
+
+#: Nearest depth (metres in front of the camera) a vertex is projected at; vertices closer or
+#: behind the camera are clamped there so their cones stay finite.
+MIN_DEPTH = 0.05
+
+
+def _vertex_radii() -> np.ndarray:
+    """``(14,)`` how far the body reaches around each vertex, fraction of stature.
+
+    The largest radius of the cones that meet there; the crown (``head``) is the top of the
+    head, a point.
+    """
+    radii = np.zeros(skeleton.N_JOINTS)
+    for s, (r0, r1) in zip(skeleton.SEGMENTS, skeleton.SEGMENT_RADII):
+        radii[s.start] = max(radii[s.start], r0)
+        radii[s.end] = max(radii[s.end], r1)
+    radii[skeleton.INDEX["head"]] = 0.0
+    return radii
+
+
+VERTEX_RADII = _vertex_radii()
+
+
+def _grid(n: int) -> np.ndarray:
+    """``n`` cell centres evenly spread over (0, 1)."""
+    return (np.arange(n) + 0.5) / n
+
+
+def project_vertices(poses: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """World poses ``(..., J, 3)`` → pixels ``(..., J, 2)`` and depths ``(..., J)`` in metres.
+
+    Written element by element (no matrix product), so one pose and a batch of poses give
+    bit-identical pixels. Depths are clamped to :data:`MIN_DEPTH`.
+    """
+    uv, depth = _project(np.asarray(poses, dtype=float), camera)
+    return np.moveaxis(uv, 0, -1), depth
+
+
+def _project(poses, camera):
+    """Pixels with the coordinate first, ``(2, ..., J)``, and depths ``(..., J)``."""
+    r, t = camera.rotation, camera.translation
+    x, y, z = poses[..., 0], poses[..., 1], poses[..., 2]
+    cx = r[0, 0] * x + r[0, 1] * y + r[0, 2] * z + t[0]
+    cy = r[1, 0] * x + r[1, 1] * y + r[1, 2] * z + t[1]
+    depth = np.maximum(r[2, 0] * x + r[2, 1] * y + r[2, 2] * z + t[2], MIN_DEPTH)
+    return np.stack([camera.fx * cx / depth + camera.cx, camera.fy * cy / depth + camera.cy]), depth
+
+
+class ConeBodyModel:
+    """The 16 truncated cones of :mod:`pipeline.skeleton` and their sample points.
+
+    Parameters
+    ----------
+    stature : body height in metres; cone radii are ``SEGMENT_RADII × stature``.
+    n_along : sample positions along each cone's axis.
+    n_across : interior sample positions across each cone.
+    outline_segments : names of the cones whose sides are used by the edge term.
+    weights : ``(inside, coverage, edge, extent)`` weights of the cost terms.
+
+    Attributes
+    ----------
+    radii : ``(16, 2)`` cone radii in metres at the start and end vertex.
+    vertex_radii : ``(14,)`` reach of the body around each vertex, metres (extent term).
+    u_interior, v_interior : ``(n_along, n_across)`` sample coordinates of interior points.
+    u_outline, v_outline : ``(n_along, 2)`` sample coordinates of outline points (v = ±1).
+    outline_index : ``(E,)`` indices of the outline cones.
+    n_interior, n_outline : sample points per pose.
+    """
+
+    def __init__(self, stature: float = 1.75, n_along: int = 6, n_across: int = 3,
+                 outline_segments: tuple[str, ...] = OUTLINE_SEGMENTS,
+                 weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)):
+        if not (np.isfinite(stature) and stature > 0):
+            raise InputError("stature", f"must be a positive height in metres, got {stature!r}")
+        if n_along < 1 or n_across < 1:
+            raise InputError("n_along/n_across", f"must be at least 1, got {n_along} and {n_across}")
+        names = [s.name for s in skeleton.SEGMENTS]
+        unknown = [n for n in outline_segments if n not in names]
+        if unknown:
+            raise InputError("outline_segments", f"unknown segments {unknown}; expected names from {names}")
+        weights = tuple(float(w) for w in weights)
+        if len(weights) != 4 or min(weights) < 0 or sum(weights) <= 0:
+            raise InputError("weights", f"expected four non-negative numbers, not all zero, got {weights!r}")
+        self.stature = float(stature)
+        self.n_along, self.n_across = int(n_along), int(n_across)
+        self.weights = weights
+        self.radii = skeleton.cone_radii(self.stature)
+        self.vertex_radii = VERTEX_RADII * self.stature
+        along = _grid(self.n_along)
+        self.u_interior, self.v_interior = np.meshgrid(along, 2.0 * _grid(self.n_across) - 1.0, indexing="ij")
+        self.u_outline, self.v_outline = np.meshgrid(along, np.array([-1.0, 1.0]), indexing="ij")
+        self.outline_index = np.array([names.index(n) for n in outline_segments], dtype=np.intp)
+        self._interior_weights = _combination_weights(self.u_interior.ravel(), self.v_interior.ravel())
+        self._outline_weights = _combination_weights(self.u_outline.ravel(), self.v_outline.ravel())
+        self.n_interior = skeleton.N_SEGMENTS * self.n_along * self.n_across
+        self.n_outline = len(self.outline_index) * self.n_along * 2
+
+    def cones(self, poses: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Projected cones of poses ``(P, 14, 3)``.
+
+        Returns ``start (P, 16, 2)`` axis start pixels, ``axis (P, 16, 2)`` start→end vector,
+        ``normal (P, 16, 2)`` unit normal of the axis, ``half_width (P, 16, 2)`` half-widths in
+        pixels at the start and end.
+        """
+        uv, depth = _project(np.asarray(poses, dtype=float), camera)
+        start, axis, normal, w0, w1 = self._cones(uv, depth, camera)
+        return (np.moveaxis(start, 0, -1), np.moveaxis(axis, 0, -1), np.moveaxis(normal, 0, -1),
+                np.stack([w0, w1], axis=-1))
+
+    def _cones(self, uv, depth, camera):
+        """Cones with the pixel coordinate first: ``start, axis, normal (2, P, 16)``, ``w0, w1 (P, 16)``."""
+        start = uv[:, :, skeleton.SEGMENT_START]
+        axis = uv[:, :, skeleton.SEGMENT_END] - start
+        length = np.sqrt(axis[0] * axis[0] + axis[1] * axis[1])
+        inv = 1.0 / np.maximum(length, 1e-9)
+        normal = np.stack([-axis[1] * inv, axis[0] * inv])
+        w0 = camera.fx * self.radii[:, 0] / depth[:, skeleton.SEGMENT_START]
+        w1 = camera.fx * self.radii[:, 1] / depth[:, skeleton.SEGMENT_END]
+        return start, axis, normal, w0, w1
+
+    def sample_points(self, poses: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel positions of the sample points of poses ``(P, 14, 3)`` seen by ``camera``.
+
+        Returns ``interior (P, n_interior, 2)`` (cone by cone, ``n_along × n_across`` points
+        each) and ``outline (P, n_outline, 2)`` (outline cone by cone, ``n_along × 2`` each).
+        """
+        uv, depth = _project(np.asarray(poses, dtype=float), camera)
+        interior, outline = self._sample_xy(uv, depth, camera)
+        return np.moveaxis(interior, 0, -1), np.moveaxis(outline, 0, -1)
+
+    def extents(self, poses: np.ndarray, camera: Camera) -> np.ndarray:
+        """Image extent ``(P, 4)`` of poses ``(P, 14, 3)``: left, top, right, bottom, pixels."""
+        uv, depth = _project(np.asarray(poses, dtype=float), camera)
+        return self._extents(uv, depth, camera)
+
+    def _extents(self, uv, depth, camera):
+        reach = camera.fx * self.vertex_radii / depth
+        return np.stack([(uv[0] - reach).min(axis=1), (uv[1] - reach).min(axis=1),
+                         (uv[0] + reach).max(axis=1), (uv[1] + reach).max(axis=1)], axis=1)
+
+    def _sample_xy(self, uv, depth, camera, interior_out=None, outline_out=None):
+        """Sample points, coordinate first: interior ``(2, P, 16·A·B)``, outline ``(2, P, E·A·2)``.
+
+        ``interior_out`` / ``outline_out``: optional arrays of those shapes to write into.
+        """
+        start, axis, normal, w0, w1 = self._cones(uv, depth, camera)
+        # A point at (u, v) of a cone is a + u·d + v(1-u)·w0·n + vu·w1·n: a fixed linear
+        # combination of four per-cone vectors, so all points of all cones of all particles
+        # are one matrix product.
+        basis = np.empty(start.shape + (4,))
+        basis[..., 0] = start
+        basis[..., 1] = axis
+        basis[..., 2] = w0 * normal
+        basis[..., 3] = w1 * normal
+        interior = _points(basis, self._interior_weights, interior_out)
+        outline = _points(basis[:, :, self.outline_index], self._outline_weights, outline_out)
+        return interior, outline
+
+
+def _combination_weights(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``(4, N)`` weights of (a, d, w0·n, w1·n) for sample coordinates ``u, v`` ``(N,)``."""
+    return np.stack([np.ones_like(u), u, v * (1.0 - u), v * u])
+
+
+def _points(basis: np.ndarray, weights: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Cone basis ``(2, P, S, 4)`` × weights ``(4, N)`` → points ``(2, P, S·N)``."""
+    two, n, cones = basis.shape[:3]
+    if out is None:
+        out = np.empty((two, n, cones * weights.shape[1]))
+    # One 2-D product: far faster than a batched one over particles.
+    np.matmul(basis.reshape(-1, 4), weights, out=out.reshape(two * n * cones, weights.shape[1]))
+    return out
+
+
+def working_camera(camera: Camera, width: int, height: int) -> Camera:
+    """``camera`` for the image resized to ``width`` × ``height`` (pixel centres kept aligned).
+
+    A resized pixel ``j`` covers original pixels around ``(j + 0.5) / s - 0.5``, so the
+    principal point maps as ``(c + 0.5) s - 0.5``.
+    """
+    sx, sy = width / camera.width, height / camera.height
+    return Camera(width, height, camera.fx * sx, camera.fy * sy, (camera.cx + 0.5) * sx - 0.5,
+                  (camera.cy + 0.5) * sy - 0.5, camera.rotation, camera.translation)
+
+
+@dataclass
+class Observation:
+    """What the likelihood reads from one silhouette, computed once per frame.
+
+    Build with :meth:`from_silhouette`. The maps are padded by one pixel of "nothing here" on
+    every side; sample points outside the image read that border.
+
+    Attributes
+    ----------
+    camera : the camera at the working resolution ``w × h``.
+    full_camera : the camera of the silhouette as given.
+    outside_cost : ``(h + 2, w + 2)`` capped distance to the foreground / cap, in [0, 1].
+    edge_cost : ``(h + 2, w + 2)`` capped distance to the silhouette boundary / cap, in [0, 1].
+    cell_id : ``(h + 2, w + 2)`` for each working pixel, the coverage cell it lies in:
+        0..n_cells-1 for the silhouette's cells, ``n_cells`` off the silhouette.
+    n_cells : number of silhouette cells (0: nobody there).
+    extent : ``(4,)`` the silhouette's left, top, right, bottom edges, working pixels.
+    extent_cap : difference of extents (working pixels) at which the extent cost saturates.
+    n_pixels : foreground pixels in the full-resolution silhouette.
+    bbox : ``(x0, y0, x1, y1)`` foreground bounding box, full-resolution pixels (inclusive).
+    bottom_centre : ``(2,)`` full-resolution pixel under the person: the median foreground
+        column of the lowest foreground row.
+    """
+
+    camera: Camera
+    full_camera: Camera
+    outside_cost: np.ndarray
+    edge_cost: np.ndarray
+    cell_id: np.ndarray
+    n_cells: int
+    extent: np.ndarray
+    extent_cap: float
+    n_pixels: int
+    bbox: tuple[int, int, int, int] | None
+    bottom_centre: np.ndarray | None
+
+    @property
+    def empty(self) -> bool:
+        """True when the silhouette holds no person (too few foreground pixels)."""
+        return self.n_cells == 0
+
+    @property
+    def pixel_height(self) -> float:
+        """Height of the foreground bounding box in full-resolution pixels (0 when empty)."""
+        return 0.0 if self.bbox is None else float(self.bbox[3] - self.bbox[1] + 1)
+
+    @property
+    def image_box(self) -> np.ndarray:
+        """``(4,)`` the working image's left, top, right, bottom edges (model extents are clipped to it)."""
+        return np.array([-0.5, -0.5, self.camera.width - 0.5, self.camera.height - 0.5])
+
+    @classmethod
+    def from_silhouette(cls, silhouette: np.ndarray, camera: Camera, working_width: int = 160,
+                        cells_per_height: float = 24.0, inside_cap: float = 0.15, edge_cap: float = 0.06,
+                        extent_cap: float = 0.1, min_pixels: int = 30) -> "Observation":
+        """Precompute the likelihood's maps for one binary silhouette.
+
+        Parameters
+        ----------
+        silhouette : ``(H, W)`` bool (or 0 / nonzero) mask at the camera's image size.
+        camera : the camera that saw it.
+        working_width : the maps' width in pixels (the silhouette is downscaled to it, never
+            upscaled). World geometry stays exact; only the lookups are coarser.
+        cells_per_height : coverage cells over the silhouette's height.
+        inside_cap, edge_cap, extent_cap : distances at which the inside, edge and extent
+            costs saturate, as fractions of the silhouette's height.
+        min_pixels : fewer foreground pixels than this means nobody is there.
+        """
+        mask = np.asarray(silhouette)
+        if mask.shape != (camera.height, camera.width):
+            raise InputError("silhouette", f"expected a ({camera.height}, {camera.width}) mask to match the camera, "
+                                           f"got shape {mask.shape}")
+        mask = mask.astype(bool, copy=False)
+        width = min(int(working_width), camera.width)
+        height = max(1, int(round(camera.height * width / camera.width)))
+        work = working_camera(camera, width, height)
+        n_pixels = int(np.count_nonzero(mask))
+        if n_pixels < min_pixels:
+            blank = np.ones((height + 2, width + 2))
+            return cls(work, camera, blank, blank.copy(), np.zeros(blank.shape, np.intp), 0,
+                       np.zeros(4), 1.0, n_pixels, None, None)
+        rows = np.flatnonzero(mask.any(axis=1))
+        cols = np.flatnonzero(mask.any(axis=0))
+        bbox = (int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1]))
+        bottom = np.array([np.median(np.flatnonzero(mask[rows[-1]])), rows[-1]], dtype=float)
+        sx, sy = width / camera.width, height / camera.height
+        # The box's edges lie half a pixel beyond the extreme pixel centres; a full-resolution
+        # coordinate X is (X + 0.5) s - 0.5 at the working resolution.
+        extent = np.array([bbox[0] * sx - 0.5, bbox[1] * sy - 0.5, (bbox[2] + 1) * sx - 0.5, (bbox[3] + 1) * sy - 0.5])
+        person_height = (bbox[3] - bbox[1] + 1) * sy
+
+        small = mask.astype(np.uint8) * 255
+        if (width, height) != (camera.width, camera.height):
+            small = cv2.resize(small, (width, height), interpolation=cv2.INTER_AREA)
+        fg = small >= 128
+        if not fg.any():  # a person thinner than a working pixel: keep the most covered pixels
+            fg = small >= small.max()
+
+        to_fg = cv2.distanceTransform(np.where(fg, 0, 255).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        cap = max(2.0, inside_cap * person_height)
+        outside_cost = _pad(np.minimum(to_fg, cap).astype(float) / cap, 1.0)
+
+        fg8 = fg.astype(np.uint8)
+        inner = cv2.erode(fg8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        boundary = fg8 > inner
+        to_edge = cv2.distanceTransform(np.where(boundary, 0, 255).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        cap = max(2.0, edge_cap * person_height)
+        edge_cost = _pad(np.minimum(to_edge, cap).astype(float) / cap, 1.0)
+
+        cell = max(1.0, person_height / cells_per_height)
+        cells_x, cells_y = max(1, int(np.ceil(width / cell))), max(1, int(np.ceil(height / cell)))
+        fraction = cv2.resize(fg.astype(np.float32), (cells_x, cells_y), interpolation=cv2.INTER_AREA)
+        is_fg = fraction >= 0.5
+        if not is_fg.any():
+            is_fg = fraction >= fraction.max()
+        n_cells = int(np.count_nonzero(is_fg))
+        ids = np.full(is_fg.shape, n_cells, dtype=np.intp)
+        ids[is_fg] = np.arange(n_cells)
+        # Each working pixel names the cell its centre falls in, so one pixel index serves
+        # both the inside lookup and the coverage lookup.
+        cell_rows = np.minimum((np.arange(height) + 0.5) * cells_y // height, cells_y - 1).astype(np.intp)
+        cell_cols = np.minimum((np.arange(width) + 0.5) * cells_x // width, cells_x - 1).astype(np.intp)
+        cell_id = _pad(ids[cell_rows[:, None], cell_cols[None, :]], n_cells)
+        return cls(work, camera, outside_cost, edge_cost, cell_id, n_cells, extent,
+                   max(1.0, extent_cap * person_height), n_pixels, bbox, bottom)
+
+
+def _pad(image: np.ndarray, value) -> np.ndarray:
+    out = np.full((image.shape[0] + 2, image.shape[1] + 2), value, dtype=image.dtype)
+    out[1:-1, 1:-1] = image
+    return out
+
+
+def _pixel_index(x: np.ndarray, y: np.ndarray, shape: tuple[int, int], overwrite: bool = False,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """Flat index into a map padded by one pixel of the pixel nearest to ``(x, y)``.
+
+    Points outside the image land on the padding. ``floor(x + 0.5) + 1`` clamped to the map
+    is computed as ``floor(clip(x + 1.5))``, the same over the clamped range. With
+    ``overwrite`` the work is done in ``x`` and ``y`` themselves (no temporaries).
+    """
+    rows, cols = shape
+    if not overwrite:
+        x, y = x + 0.0, y + 0.0
+    x += 1.5
+    np.clip(x, 0.0, cols - 1.0, out=x)
+    np.floor(x, out=x)
+    y += 1.5
+    np.clip(y, 0.0, rows - 1.0, out=y)
+    np.floor(y, out=y)
+    y *= cols
+    y += x
+    if out is None:
+        return y.astype(np.intp)
+    out[...] = y
+    return out
+
+
+def _extent_cost(model_extent: np.ndarray, obs: Observation) -> np.ndarray:
+    """Mean capped difference ``(...)`` of model extents ``(..., 4)`` (clipped to the image) and the silhouette's."""
+    box = obs.image_box
+    clipped = np.minimum(np.maximum(model_extent, box[[0, 1, 0, 1]]), box[[2, 3, 2, 3]])
+    return np.minimum(np.abs(clipped - obs.extent) / obs.extent_cap, 1.0).mean(axis=-1)
+
+
+@dataclass
+class CostTerms:
+    """The likelihood's terms for ``P`` poses, each ``(P,)`` in [0, 1] (see the module docstring).
+
+    ``coverage`` is the covered fraction (1 is best); the others are costs (0 is best);
+    ``total`` is the weighted mean cost.
+    """
+
+    inside: np.ndarray
+    coverage: np.ndarray
+    edge: np.ndarray
+    extent: np.ndarray
+    total: np.ndarray
+
+
+class Likelihood:
+    """The silhouette cost of batches of poses, vectorised over poses, points and cones.
+
+    Keeps its work arrays between calls (allocating fresh megabyte-sized temporaries each
+    layer costs about as much as the arithmetic), so use one instance per thread.
+
+    Parameters
+    ----------
+    body : the cone model whose sample points are compared with the silhouette.
+    """
+
+    def __init__(self, body: ConeBodyModel):
+        self.body = body
+        self._work: dict[str, np.ndarray] = {}
+
+    def _array(self, name: str, shape: tuple[int, ...], dtype=float) -> np.ndarray:
+        array = self._work.get(name)
+        if array is None or array.shape != shape or array.dtype != dtype:
+            array = self._work[name] = np.empty(shape, dtype)
+        return array
+
+    def terms(self, poses: np.ndarray, obs: Observation) -> CostTerms:
+        """All cost terms of poses ``(P, 14, 3)`` (metres) against one observation."""
+        body = self.body
+        poses = np.asarray(poses, dtype=float)
+        n = poses.shape[0]
+        if obs.empty:
+            return _nothing(n, body.weights)
+        uv, depth = _project(poses, obs.camera)
+        extent = _extent_cost(body._extents(uv, depth, obs.camera), obs)
+        interior, outline = body._sample_xy(uv, depth, obs.camera, self._array("interior", (2, n, body.n_interior)),
+                                            self._array("outline", (2, n, body.n_outline)))
+
+        pixels = _pixel_index(interior[0], interior[1], obs.outside_cost.shape, overwrite=True,
+                              out=self._array("pixels", (n, body.n_interior), np.intp))
+        looked_up = self._array("looked_up", (n, body.n_interior))
+        inside = np.take(obs.outside_cost.ravel(), pixels, out=looked_up).mean(axis=1)
+
+        # Coverage: mark, per pose, the silhouette cells that hold a model point. Cell ids are
+        # offset by pose so one flat boolean array holds every pose's marks; cells off the
+        # silhouette share id n_cells, the last column of each row, which is not counted.
+        stride = obs.n_cells + 1
+        cells = np.take(obs.cell_id.ravel(), pixels, out=pixels)
+        cells += (np.arange(n) * stride)[:, None]
+        hit = np.zeros(n * stride, dtype=bool)
+        hit[cells] = True
+        coverage = np.count_nonzero(hit.reshape(n, stride)[:, :-1], axis=1) / obs.n_cells
+
+        pixels = _pixel_index(outline[0], outline[1], obs.edge_cost.shape, overwrite=True,
+                              out=self._array("outline_pixels", (n, body.n_outline), np.intp))
+        looked_up = self._array("outline_looked_up", (n, body.n_outline))
+        edge = np.take(obs.edge_cost.ravel(), pixels, out=looked_up).mean(axis=1)
+        return CostTerms(inside, coverage, edge, extent, _combine(inside, coverage, edge, extent, body.weights))
+
+    def __call__(self, poses: np.ndarray, obs: Observation) -> np.ndarray:
+        """Cost ``(P,)`` in [0, 1] of poses ``(P, 14, 3)``; the likelihood is ``exp(-β · cost)``."""
+        return self.terms(poses, obs).total
+
+
+def _combine(inside, coverage, edge, extent, weights):
+    w_in, w_cov, w_edge, w_ext = weights
+    return (w_in * inside + w_cov * (1.0 - coverage) + w_edge * edge + w_ext * extent) / sum(weights)
+
+
+def _nothing(n: int, weights) -> CostTerms:
+    """Terms against an empty silhouette: nothing is inside, covered, on an edge or in extent."""
+    ones, zeros = np.ones(n), np.zeros(n)
+    return CostTerms(ones, zeros, ones.copy(), ones.copy(), _combine(ones, zeros, ones, ones, weights))
+
+
+def cost_terms(poses: np.ndarray, obs: Observation, body: ConeBodyModel) -> CostTerms:
+    """All cost terms of poses ``(P, 14, 3)`` against one observation (see :class:`Likelihood`)."""
+    return Likelihood(body).terms(poses, obs)
+
+
+def cost(poses: np.ndarray, obs: Observation, body: ConeBodyModel) -> np.ndarray:
+    """Cost ``(P,)`` in [0, 1] of poses ``(P, 14, 3)``; the likelihood is ``exp(-β · cost)``."""
+    return Likelihood(body)(poses, obs)
+
+
+def cost_reference(pose: np.ndarray, obs: Observation, body: ConeBodyModel) -> float:
+    """The cost of ONE pose ``(14, 3)``, computed the straightforward way: loops over cones and vertices.
+
+    Same sample points, same lookups, same value as :class:`Likelihood` (to rounding); the
+    test oracle and the per-particle baseline of ``bench/apf.py``.
+    """
+    if obs.empty:
+        return float(_nothing(1, body.weights).total[0])
+    pose = np.asarray(pose, dtype=float)
+    cam = obs.camera
+    outside, edges, cell_id = obs.outside_cost.ravel(), obs.edge_cost.ravel(), obs.cell_id.ravel()
+    uv, depth = [], []
+    for vertex in pose:
+        (u, v), z = _project(vertex, cam)
+        uv.append((u, v))
+        depth.append(z)
+
+    inside_sum, edge_sum, hit_cells = 0.0, 0.0, set()
+    for k, segment in enumerate(skeleton.SEGMENTS):
+        a, b = np.array(uv[segment.start]), np.array(uv[segment.end])
+        d = b - a
+        length = np.sqrt(d[0] * d[0] + d[1] * d[1])
+        normal = np.array([-d[1], d[0]]) / max(length, 1e-9)
+        w0 = cam.fx * body.radii[k, 0] / depth[segment.start]
+        w1 = cam.fx * body.radii[k, 1] / depth[segment.end]
+        grids = [(body.u_interior.ravel(), body.v_interior.ravel(), False)]
+        if k in body.outline_index:
+            grids.append((body.u_outline.ravel(), body.v_outline.ravel(), True))
+        for u, v, is_outline in grids:
+            across = v * (w0 + u * (w1 - w0))
+            x = a[0] + u * d[0] + across * normal[0]
+            y = a[1] + u * d[1] + across * normal[1]
+            pixels = _pixel_index(x, y, obs.outside_cost.shape)
+            if is_outline:
+                edge_sum += edges[pixels].sum()
+            else:
+                inside_sum += outside[pixels].sum()
+                hit_cells.update(int(c) for c in cell_id[pixels] if c < obs.n_cells)
+
+    left = top = np.inf
+    right = bottom = -np.inf
+    for (u, v), z, r in zip(uv, depth, body.vertex_radii):
+        reach = cam.fx * r / z
+        left, top = min(left, u - reach), min(top, v - reach)
+        right, bottom = max(right, u + reach), max(bottom, v + reach)
+    extent = _extent_cost(np.array([left, top, right, bottom]), obs)
+
+    inside = inside_sum / body.n_interior
+    coverage = len(hit_cells) / obs.n_cells
+    edge = edge_sum / body.n_outline
+    return float(_combine(inside, coverage, edge, extent, body.weights))
