@@ -1,0 +1,128 @@
+"""Baum–Welch speed of pipeline.models.hmm.GaussianHMM against hmmlearn's GaussianHMM.
+
+Both fit the same data from the same initial parameters (ours, ``init="random"``, copied
+into hmmlearn) for a fixed number of EM iterations with neutral priors, so they compute the
+same thing; the log-likelihoods after fitting are printed next to the times to show it.
+With 30 full-covariance states in 10 dimensions some states soon own too few frames for a
+full-rank covariance, so hmmlearn is given the same covariance floor as ours (eigenvalues
+clipped after its M-step; ~0.1 ms an iteration) — without it hmmlearn's covariances collapse
+and its likelihood goes down, so the two would no longer compute the same thing.
+Time per iteration is the best of ``REPEATS`` timed fits (each ``N_ITER`` iterations,
+``time.perf_counter``) after one warm-up fit.
+
+Prints ONE JSON object: ``{"cases": [...], "parameters": {...}}``; ``ratio`` is ours /
+hmmlearn (default ``implementation="log"``, C forward–backward); hmmlearn's
+``implementation="scaling"`` is timed too, for reference.
+
+Run: ``.venv/bin/python bench/hmm.py``
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+
+import numpy as np
+from hmmlearn import hmm as hmmlearn_hmm
+
+from pipeline.models.hmm import GaussianHMM
+
+N_STATES = 30
+N_DIMS = 10
+N_ITER = 10
+REPEATS = 2
+SEED = 0
+#: (total frames, number of equal-length sequences)
+CASES = ((600, 1), (6000, 1), (6000, 10))
+
+
+def make_data(n_frames: int, rng: np.random.Generator) -> np.ndarray:
+    """Frames from a sticky 30-state HMM with well separated 10-D Gaussians (like pose PCA)."""
+    truth = GaussianHMM(n_states=N_STATES, covariance_type="full")
+    truth.startprob_ = np.full(N_STATES, 1.0 / N_STATES)
+    transmat = 0.1 * rng.random((N_STATES, N_STATES)) / N_STATES
+    transmat[np.arange(N_STATES), (np.arange(N_STATES) + 1) % N_STATES] += 0.1
+    transmat[np.diag_indices(N_STATES)] += 0.9 - transmat.sum(axis=1) + np.diag(transmat)
+    truth.transmat_ = transmat / transmat.sum(axis=1, keepdims=True)
+    truth.means_ = 3.0 * rng.standard_normal((N_STATES, N_DIMS))
+    factors = rng.standard_normal((N_STATES, N_DIMS, N_DIMS)) * 0.3
+    truth.covars_ = factors @ factors.transpose(0, 2, 1) + 0.2 * np.eye(N_DIMS)
+    return truth.sample(n_frames, random_state=rng)[0]
+
+
+class FlooredReference(hmmlearn_hmm.GaussianHMM):
+    """hmmlearn's GaussianHMM with our covariance floor applied after each M-step."""
+
+    def _do_mstep(self, stats):
+        super()._do_mstep(stats)
+        self._covars_ = _FLOOR._floor(self._covars_)
+
+
+_FLOOR = GaussianHMM(n_states=N_STATES, covariance_type="full")  # default covariance_floor
+
+
+def best_time_per_iter(fit) -> float:
+    fit()  # warm-up
+    times = []
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        fit()
+        times.append((time.perf_counter() - start) / N_ITER)
+    return min(times)
+
+
+def run_case(n_frames: int, n_sequences: int, rng: np.random.Generator) -> dict:
+    X = make_data(n_frames, rng)
+    lengths = [n_frames // n_sequences] * n_sequences
+    initial = GaussianHMM(n_states=N_STATES, covariance_type="full", n_iter=0, random_state=SEED).fit(X, lengths)
+
+    def ours_fit():
+        model = GaussianHMM(n_states=N_STATES, covariance_type="full", n_iter=N_ITER, tol=-np.inf, warm_start=True)
+        model.startprob_, model.transmat_ = initial.startprob_.copy(), initial.transmat_.copy()
+        model.means_, model.covars_ = initial.means_.copy(), initial.covars_.copy()
+        return model.fit(X, lengths)
+
+    def reference_fit(implementation: str):
+        model = FlooredReference(
+            n_components=N_STATES, covariance_type="full", n_iter=N_ITER, tol=-np.inf,
+            init_params="", params="stmc", covars_prior=0.0, min_covar=0.0, implementation=implementation,
+        )
+        model.startprob_, model.transmat_ = initial.startprob_.copy(), initial.transmat_.copy()
+        model.means_, model.covars_ = initial.means_.copy(), initial.covars_.copy()
+        return model.fit(X, lengths)
+
+    ours_s = best_time_per_iter(ours_fit)
+    ref_s = best_time_per_iter(lambda: reference_fit("log"))
+    scaling_s = best_time_per_iter(lambda: reference_fit("scaling"))
+    ours_model, ref_model = ours_fit(), reference_fit("log")
+    return {
+        "frames": n_frames,
+        "dims": N_DIMS,
+        "states": N_STATES,
+        "sequences": n_sequences,
+        "ours_s_per_iter": ours_s,
+        "hmmlearn_s_per_iter": ref_s,
+        "ratio": ours_s / ref_s,
+        "hmmlearn_scaling_s_per_iter": scaling_s,
+        "ours_loglik": ours_model.score(X, lengths),
+        "hmmlearn_loglik": float(ref_model.score(X, lengths)),
+    }
+
+
+def main() -> None:
+    rng = np.random.default_rng(SEED)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # hmmlearn's convergence-monitor chatter
+        cases = [run_case(n_frames, n_sequences, rng) for n_frames, n_sequences in CASES]
+    parameters = {
+        "covariance_type": "full", "em_iterations": N_ITER, "repeats": REPEATS, "seed": SEED,
+        "init": "ours random init copied into hmmlearn", "hmmlearn_priors": "neutral (covars_prior=0)", "covariance_floor": _FLOOR.covariance_floor,
+        "hmmlearn_floor": "ours (eigenvalue clip) applied after its M-step",
+        "timing": "best of repeats, seconds per EM iteration",
+    }
+    print(json.dumps({"cases": cases, "parameters": parameters}))
+
+
+if __name__ == "__main__":
+    main()

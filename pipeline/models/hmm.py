@@ -1,0 +1,704 @@
+"""Hidden Markov model with Gaussian emissions, trained by Baum–Welch.
+
+The model of dynamics of the paper: λ = (A, B, π) with ``S`` hidden states, a transition
+matrix ``A`` (``transmat_``), initial distribution ``π`` (``startprob_``) and one Gaussian
+per state (``means_``, ``covars_``). The interface follows hmmlearn's ``GaussianHMM``
+(``fit``/``score``/``predict``/``decode``/``sample``, ``lengths`` for many sequences) and
+gives the same numbers on the same parameters; it adds an online forward filter for
+tracking and array serialisation for ``.npz`` model files.
+
+How the numbers are computed
+----------------------------
+* **Emissions** for all frames and states at once: one batched Cholesky factorisation of
+  the ``S`` covariances, then a single matrix product whitens every frame for every state
+  (no loop over frames).
+* **Forward–backward** runs in the *scaled* probability domain (Rabiner's scaling), which is
+  equivalent to the log domain and much faster: each frame's log-emissions have their
+  maximum over states subtracted before exponentiating (so the best state has emission 1
+  and nothing overflows), and the forward variables are renormalised to sum to one at
+  every frame; the log-likelihood is the sum of the logs of those normalisers plus the
+  subtracted maxima. Several sequences are advanced together: frames are *packed* by time
+  step (sequences sorted longest first, as in a packed RNN batch), so each time step is one
+  contiguous ``(k, S) @ (S, S)`` product over the ``k`` sequences still running — no padding.
+  If a normaliser ever underflows to zero (possible only with zeros in ``transmat_`` and
+  emissions hundreds of nats apart), that sequence is recomputed with a log-domain
+  forward–backward, so results stay exact.
+* **Viterbi** runs in the log domain.
+
+Training
+--------
+* ``init="random"`` (the paper: "we initialise the transition probabilities and the
+  observation probabilities using random numbers"): random row-stochastic ``transmat_`` and
+  ``startprob_`` (uniform draws, normalised), means from ``S`` distinct randomly chosen
+  frames, every covariance the data covariance. ``init="kmeans"``: means from
+  ``scipy.cluster.vq.kmeans2`` (k-means++ seeding), transitions counted along the k-means
+  label sequence (plus one), covariances the data covariance. Both are reproducible from
+  ``random_state``. ``warm_start=True`` skips initialisation when parameters are already set
+  (by hand, by :meth:`GaussianHMM.from_arrays` or by an earlier fit).
+* **Covariance floor** (absolute, in squared data units): after every re-estimation, each
+  state's covariance has any eigenvalue below ``covariance_floor`` raised to it (for
+  ``"diag"``: each variance clipped from below). This is the maximum-likelihood covariance
+  under the constraint "no direction has variance below the floor", so it keeps every state
+  non-degenerate *and* keeps EM monotone. It changes nothing where the data already has
+  more variance than the floor, unlike adding the floor to the diagonal of every state
+  (which would shift every covariance and can lower the likelihood). Because it is absolute
+  it should be chosen for the units of the data: for PCA coefficients of poses in metres,
+  the default ``1e-4`` m² is a 1 cm standard deviation.
+* **Convergence** as in hmmlearn: stop when the total log-likelihood gains less than ``tol``
+  (absolute, in nats) in one iteration, or after ``n_iter`` iterations.
+  ``loglik_history_[i]`` is the log-likelihood of the parameters entering iteration ``i``.
+* States that receive no posterior mass in an iteration keep their previous Gaussian, and a
+  state never left keeps its transition row, so no NaN can appear.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable
+
+import numpy as np
+from scipy.cluster.vq import kmeans2
+from scipy.special import logsumexp
+
+from ..errors import InputError
+
+COVARIANCE_TYPES = ("full", "diag")
+INITS = ("random", "kmeans")
+_LOG_2PI = np.log(2.0 * np.pi)
+#: A state with less posterior mass than this (in frames) keeps its previous parameters.
+_EMPTY_STATE = 1e-10
+
+
+def _key(prefix: str, name: str) -> str:
+    """Array name ``"{prefix}.{name}"`` (just ``name`` for an empty prefix)."""
+    prefix = prefix.rstrip(".")
+    return f"{prefix}.{name}" if prefix else name
+
+
+def _get(arrays, prefix: str, name: str) -> np.ndarray:
+    key = _key(prefix, name)
+    if key not in arrays:
+        raise InputError(key, "missing from the model arrays")
+    return np.asarray(arrays[key])
+
+
+# -- input checks -----------------------------------------------------------------------------
+
+
+def as_frames(X, name: str = "X", n_dims: int | None = None) -> np.ndarray:
+    """``X`` as a finite float ``(N, D)`` array, or an :class:`InputError` naming ``name``."""
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2:
+        raise InputError(name, f"expected a 2-D array (frames, dims), got shape {X.shape}")
+    if X.shape[0] < 1:
+        raise InputError(name, "has no frames")
+    if n_dims is not None and X.shape[1] != n_dims:
+        raise InputError(name, f"expected {n_dims} columns (the model's dimension), got {X.shape[1]}")
+    if not np.all(np.isfinite(X)):
+        raise InputError(name, "contains NaN or infinite values")
+    return X
+
+
+def check_lengths(lengths, n_frames: int) -> np.ndarray:
+    """Sequence lengths as an int array summing to ``n_frames`` (``None``: one sequence)."""
+    if lengths is None:
+        return np.array([n_frames])
+    raw = np.asarray(lengths)
+    if raw.ndim != 1 or raw.size == 0:
+        raise InputError("lengths", f"expected a non-empty 1-D list of sequence lengths, got shape {raw.shape}")
+    if not np.issubdtype(raw.dtype, np.number) or np.any(raw != np.round(raw)):
+        raise InputError("lengths", "expected whole numbers of frames")
+    lengths = raw.astype(int)
+    if np.any(lengths < 1):
+        raise InputError("lengths", f"every sequence needs at least 1 frame, got {lengths.min()}")
+    if lengths.sum() != n_frames:
+        raise InputError("lengths", f"sum to {lengths.sum()} but X has {n_frames} frames")
+    return lengths
+
+
+# -- emissions -------------------------------------------------------------------------------
+
+
+def log_gaussian_full(X: np.ndarray, means: np.ndarray, covars: np.ndarray) -> np.ndarray:
+    """Gaussian log-densities of ``X (N, D)`` under ``S`` full-covariance states: ``(N, S)``."""
+    n_states, n_dims = means.shape
+    try:
+        chol = np.linalg.cholesky(covars)
+    except np.linalg.LinAlgError:
+        raise InputError("covars_", "a state covariance is not positive definite (raise covariance_floor)") from None
+    # With covars = L L^T, y = (x - mu) L^{-T} has |y|^2 = the Mahalanobis distance. Stacking
+    # the S whitening matrices side by side whitens every frame for every state in one product.
+    whiten = np.linalg.inv(chol).transpose(0, 2, 1)
+    centre = means.mean(axis=0)  # shifting both sides keeps the difference well conditioned
+    stacked = whiten.transpose(1, 0, 2).reshape(n_dims, n_states * n_dims)
+    y = ((X - centre) @ stacked).reshape(len(X), n_states, n_dims)
+    y -= np.einsum("sd,sde->se", means - centre, whiten)
+    mahalanobis = np.einsum("nsd,nsd->ns", y, y)
+    log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    return -0.5 * (n_dims * _LOG_2PI + log_det + mahalanobis)
+
+
+def log_gaussian_diag(X: np.ndarray, means: np.ndarray, variances: np.ndarray) -> np.ndarray:
+    """Gaussian log-densities of ``X (N, D)`` under ``S`` diagonal states ``(S, D)``: ``(N, S)``."""
+    if np.any(variances <= 0):
+        raise InputError("covars_", "variances must be positive (raise covariance_floor)")
+    inv_std = 1.0 / np.sqrt(variances)
+    y = X[:, None, :] * inv_std - means * inv_std
+    mahalanobis = np.einsum("nsd,nsd->ns", y, y)
+    return -0.5 * (means.shape[1] * _LOG_2PI + np.log(variances).sum(axis=1) + mahalanobis)
+
+
+# -- forward-backward ------------------------------------------------------------------------
+
+
+class _Packing:
+    """Frames of several sequences packed by time step (longest sequence first).
+
+    Packed row ``offset[t] + r`` holds frame ``t`` of the ``r``-th longest sequence; at time
+    ``t`` the ``count[t]`` sequences still running are the contiguous rows
+    ``offset[t] : offset[t] + count[t]``, and row ``r`` of time ``t`` follows row ``r`` of
+    time ``t - 1``.
+    """
+
+    def __init__(self, lengths: np.ndarray):
+        by_length = np.argsort(-lengths, kind="stable")
+        sorted_lengths = lengths[by_length]
+        self.n_steps = int(sorted_lengths[0])
+        steps = np.arange(self.n_steps)
+        self.count = (sorted_lengths[None, :] > steps[:, None]).sum(axis=1)
+        self.offset = np.concatenate([[0], np.cumsum(self.count)[:-1]])
+
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        rank = np.empty_like(by_length)
+        rank[by_length] = np.arange(len(lengths))
+        sequence = np.repeat(np.arange(len(lengths)), lengths)
+        time = np.arange(lengths.sum()) - starts[sequence]
+        #: packed row -> original frame index
+        self.order = np.argsort(time * len(lengths) + rank[sequence], kind="stable")
+        #: packed row -> sequence index (original numbering)
+        self.sequence = sequence[self.order]
+        #: packed rows that have a successor frame in their sequence; successors are rows count[0]:
+        self.has_next = (time + 1 < lengths[sequence])[self.order]
+
+
+def forward_backward(log_b: np.ndarray, lengths: np.ndarray, startprob: np.ndarray, transmat: np.ndarray):
+    """Posteriors and expected transition counts for every sequence.
+
+    ``log_b``: ``(N, S)`` log-emissions of the concatenated sequences; ``lengths``: ``(M,)``.
+    Returns ``(loglik (M,), posteriors (N, S), xi_sum (S, S))`` where ``xi_sum[i, j]`` is the
+    expected number of ``i -> j`` transitions summed over all frames and sequences.
+    """
+    pack = _Packing(lengths)
+    count, offset = pack.count, pack.offset
+    frame_max = log_b.max(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        b = np.exp(log_b[pack.order] - frame_max[pack.order, None])
+        alpha = np.empty_like(b)
+        scale = np.empty(len(b))
+
+        first = alpha[: count[0]]
+        np.multiply(b[: count[0]], startprob, out=first)
+        scale[: count[0]] = first.sum(axis=1)
+        first /= scale[: count[0], None]
+        for t in range(1, pack.n_steps):
+            lo, k, prev = offset[t], count[t], offset[t - 1]
+            cur = alpha[lo : lo + k]
+            np.matmul(alpha[prev : prev + k], transmat, out=cur)
+            cur *= b[lo : lo + k]
+            s = cur.sum(axis=1)
+            scale[lo : lo + k] = s
+            cur /= s[:, None]
+
+        # beta is scaled by the same normalisers; g = b * beta / scale is the backward message.
+        b /= scale[:, None]
+        beta = np.empty_like(b)
+        last = offset[-1]
+        beta[last:] = 1.0
+        transmat_t = np.ascontiguousarray(transmat.T)
+        for t in range(pack.n_steps - 2, -1, -1):
+            lo, k, nxt, k_next = offset[t], count[t], offset[t + 1], count[t + 1]
+            g = b[nxt : nxt + k_next]
+            g *= beta[nxt : nxt + k_next]
+            np.matmul(g, transmat_t, out=beta[lo : lo + k_next])
+            beta[lo + k_next : lo + k] = 1.0  # sequences whose last frame is t
+        # b now holds g for every row that has a predecessor (rows count[0]:).
+
+        posteriors = alpha * beta
+        bad = ~(np.isfinite(scale) & (scale > 0))
+        if bad.any():
+            failed = np.unique(pack.sequence[bad])
+            rows = np.isin(pack.sequence, failed)
+            alpha[rows] = 0.0
+            b[rows] = 0.0
+            posteriors[rows] = 0.0
+        xi_sum = transmat * (alpha[pack.has_next].T @ b[count[0] :])
+        loglik = np.bincount(pack.sequence, weights=np.log(scale) + frame_max[pack.order], minlength=len(lengths))
+    posteriors /= np.maximum(posteriors.sum(axis=1, keepdims=True), np.finfo(float).tiny)
+    out = np.empty_like(posteriors)
+    out[pack.order] = posteriors
+
+    if bad.any():
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        for m in failed:
+            frames = slice(starts[m], starts[m] + lengths[m])
+            loglik[m], out[frames], xi = _forward_backward_log(log_b[frames], startprob, transmat)
+            xi_sum = xi_sum + xi
+    return loglik, out, xi_sum
+
+
+def _forward_backward_log(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray):
+    """Log-domain forward–backward of one sequence: ``(loglik, posteriors (T, S), xi_sum (S, S))``."""
+    n_frames, n_states = log_b.shape
+    with np.errstate(divide="ignore"):
+        log_start, log_trans = np.log(startprob), np.log(transmat)
+    log_alpha = np.empty((n_frames, n_states))
+    log_beta = np.zeros((n_frames, n_states))
+    log_alpha[0] = log_start + log_b[0]
+    for t in range(1, n_frames):
+        log_alpha[t] = logsumexp(log_alpha[t - 1][:, None] + log_trans, axis=0) + log_b[t]
+    for t in range(n_frames - 2, -1, -1):
+        log_beta[t] = logsumexp(log_trans + (log_b[t + 1] + log_beta[t + 1])[None, :], axis=1)
+    loglik = logsumexp(log_alpha[-1])
+    log_gamma = log_alpha + log_beta
+    posteriors = np.exp(log_gamma - logsumexp(log_gamma, axis=1, keepdims=True))
+    if n_frames > 1:
+        log_xi = (log_alpha[:-1, :, None] + log_trans[None] + (log_b[1:] + log_beta[1:])[:, None, :]) - loglik
+        xi_sum = np.exp(logsumexp(log_xi, axis=0))
+    else:
+        xi_sum = np.zeros((n_states, n_states))
+    return loglik, posteriors, xi_sum
+
+
+def viterbi(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray) -> tuple[float, np.ndarray]:
+    """Most likely state path of one sequence: ``(log-probability, states (T,))``."""
+    n_frames, n_states = log_b.shape
+    with np.errstate(divide="ignore"):
+        log_start, log_trans = np.log(startprob), np.log(transmat)
+    backpointer = np.empty((n_frames, n_states), dtype=int)
+    delta = log_start + log_b[0]
+    columns = np.arange(n_states)
+    for t in range(1, n_frames):
+        scores = delta[:, None] + log_trans
+        backpointer[t] = scores.argmax(axis=0)
+        delta = scores[backpointer[t], columns] + log_b[t]
+    states = np.empty(n_frames, dtype=int)
+    states[-1] = delta.argmax()
+    for t in range(n_frames - 1, 0, -1):
+        states[t - 1] = backpointer[t, states[t]]
+    return float(delta.max()), states
+
+
+# -- the model -------------------------------------------------------------------------------
+
+
+class GaussianHMM:
+    """Hidden Markov model with one Gaussian per state.
+
+    Parameters
+    ----------
+    n_states : number of hidden states ``S``.
+    covariance_type : ``"full"`` (``covars_`` is ``(S, D, D)``) or ``"diag"`` (``(S, D)``).
+    n_iter : most Baum–Welch iterations.
+    tol : stop when one iteration gains less than this total log-likelihood (nats).
+    init : ``"random"`` or ``"kmeans"`` (see the module notes).
+    covariance_floor : smallest variance allowed in any direction, absolute, squared data units.
+    random_state : seed (int) or ``numpy.random.Generator`` for the initialisation.
+    warm_start : start EM from parameters already set instead of initialising.
+
+    Attributes (after :meth:`fit`, or set by hand)
+    ----------------------------------------------
+    startprob_ : (S,) initial state distribution.
+    transmat_ : (S, S) transition probabilities, rows sum to one.
+    means_ : (S, D) state means.
+    covars_ : (S, D, D) for ``"full"``, (S, D) for ``"diag"``.
+    loglik_history_ : list of the total log-likelihood entering each EM iteration
+        (``monitor_history_`` is the same list).
+    n_iter_ : iterations run; converged_ : whether ``tol`` stopped it.
+    """
+
+    def __init__(
+        self,
+        n_states: int = 30,
+        covariance_type: str = "full",
+        n_iter: int = 100,
+        tol: float = 1e-4,
+        init: str = "random",
+        covariance_floor: float = 1e-4,
+        random_state=None,
+        warm_start: bool = False,
+    ):
+        self.n_states = n_states
+        self.covariance_type = covariance_type
+        self.n_iter = n_iter
+        self.tol = tol
+        self.init = init
+        self.covariance_floor = covariance_floor
+        self.random_state = random_state
+        self.warm_start = warm_start
+        self.loglik_history_: list[float] = []
+
+    @property
+    def monitor_history_(self) -> list[float]:
+        return self.loglik_history_
+
+    @property
+    def n_features(self) -> int:
+        """Dimension ``D`` of the observations."""
+        return self._parameters()[2].shape[1]
+
+    # -- training ---------------------------------------------------------------------------
+
+    def fit(self, X, lengths=None) -> "GaussianHMM":
+        """Baum–Welch on ``X (N, D)``: the concatenation of sequences of the given ``lengths``."""
+        self._check_hyperparameters()
+        X = as_frames(X)
+        lengths = check_lengths(lengths, len(X))
+        if self.warm_start and hasattr(self, "means_"):
+            self._parameters(n_dims=X.shape[1])
+        else:
+            if len(X) < self.n_states:
+                raise InputError("X", f"has {len(X)} frames, fewer than n_states={self.n_states}")
+            self._initialize(X, lengths)
+
+        self.loglik_history_ = []
+        self.converged_ = False
+        self.n_iter_ = 0
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        for _ in range(self.n_iter):
+            logliks, posteriors, xi_sum = forward_backward(
+                self._log_emission(X), lengths, self.startprob_, self.transmat_
+            )
+            self.loglik_history_.append(float(logliks.sum()))
+            self._m_step(X, posteriors, xi_sum, posteriors[starts].sum(axis=0))
+            self.n_iter_ += 1
+            history = self.loglik_history_
+            if len(history) >= 2 and history[-1] - history[-2] < self.tol:
+                self.converged_ = True
+                break
+        return self
+
+    def _initialize(self, X: np.ndarray, lengths: np.ndarray) -> None:
+        rng = np.random.default_rng(self.random_state)
+        n_states, (n_frames, n_dims) = self.n_states, X.shape
+        if self.init == "random":
+            self.startprob_ = _normalize(rng.random(n_states))
+            self.transmat_ = _normalize(rng.random((n_states, n_states)))
+            self.means_ = X[rng.choice(n_frames, size=n_states, replace=False)].copy()
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # kmeans2 warns about empty clusters; they keep their seed
+                try:
+                    centroids, labels = kmeans2(X, n_states, minit="++", rng=rng)
+                except TypeError:  # scipy < 1.15 calls it seed
+                    centroids, labels = kmeans2(X, n_states, minit="++", seed=rng)
+            self.means_ = centroids.astype(float)
+            starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+            follows = np.ones(n_frames, dtype=bool)
+            follows[starts] = False
+            counts = np.ones((n_states, n_states))
+            np.add.at(counts, (labels[:-1][follows[1:]], labels[1:][follows[1:]]), 1.0)
+            self.transmat_ = _normalize(counts)
+            self.startprob_ = _normalize(np.bincount(labels[starts], minlength=n_states) + 1.0)
+        data_cov = np.atleast_2d(np.cov(X.T)) if n_frames > 1 else np.zeros((n_dims, n_dims))
+        if self.covariance_type == "full":
+            self.covars_ = self._floor(np.repeat(data_cov[None], n_states, axis=0))
+        else:
+            self.covars_ = self._floor(np.repeat(np.diag(data_cov)[None], n_states, axis=0))
+
+    def _m_step(self, X, posteriors, xi_sum, start_counts) -> None:
+        self.startprob_ = _normalize(start_counts)
+        rows = xi_sum.sum(axis=1)
+        visited = rows > 0
+        transmat = self.transmat_.copy()
+        transmat[visited] = xi_sum[visited] / rows[visited, None]
+        self.transmat_ = transmat
+
+        occupancy = posteriors.sum(axis=0)
+        live = occupancy > _EMPTY_STATE
+        weights = posteriors[:, live]
+        means = (weights.T @ X) / occupancy[live, None]
+        diff = X[None, :, :] - means[:, None, :]  # (S_live, N, D)
+        weighted = diff * weights.T[:, :, None]
+        if self.covariance_type == "full":
+            scatter = weighted.transpose(0, 2, 1) @ diff
+            covars = scatter / occupancy[live, None, None]
+            covars = 0.5 * (covars + covars.transpose(0, 2, 1))
+        else:
+            covars = np.einsum("snd,snd->sd", weighted, diff) / occupancy[live, None]
+        new_means, new_covars = self.means_.copy(), self.covars_.copy()
+        new_means[live] = means
+        new_covars[live] = self._floor(covars)
+        self.means_, self.covars_ = new_means, new_covars
+
+    def _floor(self, covars: np.ndarray) -> np.ndarray:
+        """Raise variances (diag) or covariance eigenvalues (full) below the floor to it."""
+        floor = self.covariance_floor
+        if self.covariance_type == "diag":
+            return np.maximum(covars, floor)
+        eigenvalues, eigenvectors = np.linalg.eigh(covars)
+        low = eigenvalues.min(axis=1) < floor
+        if low.any():
+            clipped = np.maximum(eigenvalues[low], floor)
+            covars = covars.copy()
+            covars[low] = np.einsum("sij,sj,skj->sik", eigenvectors[low], clipped, eigenvectors[low])
+        return covars
+
+    # -- inference --------------------------------------------------------------------------
+
+    def log_emission(self, X) -> np.ndarray:
+        """Log-density of every frame under every state: ``X (N, D)`` → ``(N, S)``."""
+        X = as_frames(X, n_dims=self._parameters()[2].shape[1])
+        return self._log_emission(X)
+
+    def _log_emission(self, X: np.ndarray) -> np.ndarray:
+        if self.covariance_type == "full":
+            return log_gaussian_full(X, self.means_, self.covars_)
+        return log_gaussian_diag(X, self.means_, self.covars_)
+
+    def _prepare(self, X, lengths):
+        X = as_frames(X, n_dims=self._parameters()[2].shape[1])
+        return X, check_lengths(lengths, len(X))
+
+    def score_samples(self, X, lengths=None) -> tuple[float, np.ndarray]:
+        """Total log-likelihood and state posteriors ``(N, S)``."""
+        X, lengths = self._prepare(X, lengths)
+        logliks, posteriors, _ = forward_backward(self._log_emission(X), lengths, self.startprob_, self.transmat_)
+        return float(logliks.sum()), posteriors
+
+    def score(self, X, lengths=None) -> float:
+        """Total log-likelihood of the sequences (nats)."""
+        return self.score_samples(X, lengths)[0]
+
+    def predict_proba(self, X, lengths=None) -> np.ndarray:
+        """State posteriors ``P(state_t = s | sequence)``: ``(N, S)``."""
+        return self.score_samples(X, lengths)[1]
+
+    def decode(self, X, lengths=None) -> tuple[float, np.ndarray]:
+        """Viterbi: ``(log-probability of the best paths, states (N,))``."""
+        X, lengths = self._prepare(X, lengths)
+        log_b = self._log_emission(X)
+        total, paths, start = 0.0, [], 0
+        for n in lengths:
+            logprob, states = viterbi(log_b[start : start + n], self.startprob_, self.transmat_)
+            total += logprob
+            paths.append(states)
+            start += n
+        return total, np.concatenate(paths)
+
+    def predict(self, X, lengths=None) -> np.ndarray:
+        """The Viterbi state path ``(N,)``."""
+        return self.decode(X, lengths)[1]
+
+    def sample(self, n_samples: int = 1, random_state=None) -> tuple[np.ndarray, np.ndarray]:
+        """One sequence drawn from the model: ``(X (n_samples, D), states (n_samples,))``."""
+        startprob, transmat, means, covars = self._parameters()
+        if int(n_samples) < 1:
+            raise InputError("n_samples", f"must be at least 1, got {n_samples!r}")
+        n_samples = int(n_samples)
+        rng = np.random.default_rng(random_state)
+        start_cdf, trans_cdf = np.cumsum(startprob), np.cumsum(transmat, axis=1)
+        u = rng.random(n_samples)
+        states = np.empty(n_samples, dtype=int)
+        states[0] = np.searchsorted(start_cdf, u[0] * start_cdf[-1], side="right")
+        for t in range(1, n_samples):  # a Markov chain is sequential by nature
+            row = trans_cdf[states[t - 1]]
+            states[t] = min(np.searchsorted(row, u[t] * row[-1], side="right"), len(row) - 1)
+        noise = rng.standard_normal((n_samples, means.shape[1]))
+        if self.covariance_type == "full":
+            offsets = np.einsum("nde,ne->nd", np.linalg.cholesky(covars)[states], noise)
+        else:
+            offsets = np.sqrt(covars[states]) * noise
+        return means[states] + offsets, states
+
+    def n_parameters(self) -> int:
+        """Free parameters: ``(S - 1) + S (S - 1) + S D`` plus ``S D (D + 1) / 2`` (full) or ``S D`` (diag)."""
+        n_states, n_dims = self._parameters()[2].shape
+        per_state = n_dims * (n_dims + 1) // 2 if self.covariance_type == "full" else n_dims
+        return (n_states - 1) + n_states * (n_states - 1) + n_states * (n_dims + per_state)
+
+    def bic(self, X, lengths=None) -> float:
+        """Bayesian information criterion ``-2 log L + p log N`` (lower is better)."""
+        X = as_frames(X)
+        return -2.0 * self.score(X, lengths) + self.n_parameters() * np.log(len(X))
+
+    def filter(self) -> "ForwardFilter":
+        """An online forward filter over the current parameters."""
+        return ForwardFilter(self)
+
+    # -- parameters and serialisation --------------------------------------------------------
+
+    def _check_hyperparameters(self) -> None:
+        if int(self.n_states) != self.n_states or self.n_states < 1:
+            raise InputError("n_states", f"must be a positive integer, got {self.n_states!r}")
+        if self.covariance_type not in COVARIANCE_TYPES:
+            raise InputError("covariance_type", f"must be one of {COVARIANCE_TYPES}, got {self.covariance_type!r}")
+        if self.init not in INITS:
+            raise InputError("init", f"must be one of {INITS}, got {self.init!r}")
+        if not self.covariance_floor >= 0:
+            raise InputError("covariance_floor", f"must be >= 0, got {self.covariance_floor!r}")
+        if int(self.n_iter) != self.n_iter or self.n_iter < 0:
+            raise InputError("n_iter", f"must be a non-negative integer, got {self.n_iter!r}")
+
+    def _parameters(self, n_dims: int | None = None):
+        """The parameters as float arrays, shapes checked against each other (and ``n_dims``)."""
+        if not hasattr(self, "means_"):
+            raise RuntimeError("GaussianHMM has no parameters yet; call fit() or set them")
+        startprob = np.asarray(self.startprob_, dtype=float)
+        transmat = np.asarray(self.transmat_, dtype=float)
+        means = np.asarray(self.means_, dtype=float)
+        covars = np.asarray(self.covars_, dtype=float)
+        n_states = startprob.shape[0] if startprob.ndim == 1 else -1
+        if n_states != self.n_states:
+            raise InputError("startprob_", f"expected shape ({self.n_states},), got {startprob.shape}")
+        if transmat.shape != (n_states, n_states):
+            raise InputError("transmat_", f"expected shape ({n_states}, {n_states}), got {transmat.shape}")
+        if means.ndim != 2 or means.shape[0] != n_states:
+            raise InputError("means_", f"expected shape ({n_states}, D), got {means.shape}")
+        d = means.shape[1]
+        if n_dims is not None and d != n_dims:
+            raise InputError("X", f"expected {d} columns (the model's dimension), got {n_dims}")
+        expected = (n_states, d, d) if self.covariance_type == "full" else (n_states, d)
+        if covars.shape != expected:
+            raise InputError("covars_", f"expected shape {expected} for {self.covariance_type!r}, got {covars.shape}")
+        return startprob, transmat, means, covars
+
+    def to_arrays(self, prefix: str = "hmm") -> dict[str, np.ndarray]:
+        """The parameters as named arrays ``"{prefix}.startprob"`` etc., for ``np.savez``."""
+        startprob, transmat, means, covars = self._parameters()
+        return {
+            _key(prefix, "startprob"): startprob,
+            _key(prefix, "transmat"): transmat,
+            _key(prefix, "means"): means,
+            _key(prefix, "covars"): covars,
+            _key(prefix, "covariance_type"): np.asarray(self.covariance_type),
+            _key(prefix, "covariance_floor"): np.asarray(float(self.covariance_floor)),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix: str = "hmm") -> "GaussianHMM":
+        """Rebuild a model saved by :meth:`to_arrays` (``arrays``: a dict or an ``NpzFile``)."""
+        covariance_type = str(_get(arrays, prefix, "covariance_type"))
+        if covariance_type not in COVARIANCE_TYPES:
+            raise InputError(_key(prefix, "covariance_type"), f"must be one of {COVARIANCE_TYPES}, got {covariance_type!r}")
+        startprob = _get(arrays, prefix, "startprob").astype(float)
+        model = cls(
+            n_states=len(startprob) if startprob.ndim == 1 else -1,
+            covariance_type=covariance_type,
+            covariance_floor=float(_get(arrays, prefix, "covariance_floor")),
+        )
+        model.startprob_ = startprob
+        model.transmat_ = _get(arrays, prefix, "transmat").astype(float)
+        model.means_ = _get(arrays, prefix, "means").astype(float)
+        model.covars_ = _get(arrays, prefix, "covars").astype(float)
+        try:
+            model._parameters()
+        except InputError as error:
+            raise InputError(_key(prefix, error.source.rstrip("_")), error.problem) from None
+        return model
+
+
+class ForwardFilter:
+    """Online forward recursion: the state posterior after each new frame.
+
+    Uses the model's parameters as they were when the filter was made.
+
+    Attributes
+    ----------
+    log_posterior : (S,) log ``P(state_t | x_1..x_t)``; before the first frame, log ``startprob_``.
+    loglik : cumulative log-likelihood ``log p(x_1..x_t)`` (nats); 0 before the first frame.
+    n_frames : frames seen since the last :meth:`reset`.
+    """
+
+    def __init__(self, model: GaussianHMM):
+        self._model = model
+        self._startprob, self._transmat, means, _ = model._parameters()
+        self._n_dims = means.shape[1]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all frames."""
+        with np.errstate(divide="ignore"):
+            self.log_posterior = np.log(self._startprob)
+        self.loglik = 0.0
+        self.n_frames = 0
+
+    @property
+    def posterior(self) -> np.ndarray:
+        """(S,) ``P(state_t | x_1..x_t)``."""
+        return np.exp(self.log_posterior)
+
+    def predict_next(self) -> np.ndarray:
+        """(S,) distribution of the next state given the frames so far (``startprob_`` at first)."""
+        if self.n_frames == 0:
+            return self._startprob.copy()
+        return self.posterior @ self._transmat
+
+    def update(self, x) -> np.ndarray:
+        """Take frame ``x (D,)``; return the new posterior ``(S,)``."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self._n_dims,):
+            raise InputError("x", f"expected one frame of shape ({self._n_dims},), got {x.shape}")
+        log_b = self._model._log_emission(as_frames(x[None, :], "x"))[0]
+        with np.errstate(divide="ignore"):
+            log_joint = np.log(self.predict_next()) + log_b
+        step = logsumexp(log_joint)
+        self.log_posterior = log_joint - step
+        self.loglik += float(step)
+        self.n_frames += 1
+        return self.posterior
+
+
+def _normalize(a: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` (or the vector) scaled to sum to one."""
+    return a / a.sum(axis=-1, keepdims=True)
+
+
+# -- choosing the number of states -----------------------------------------------------------
+
+
+def select_n_states(
+    X,
+    lengths=None,
+    candidates: Iterable[int] = range(20, 41, 5),
+    criterion: str = "bic",
+    random_state=None,
+    **hmm_params,
+) -> tuple[int, dict[int, float]]:
+    """Choose the number of states by BIC or by held-out log-likelihood.
+
+    ``criterion="bic"``: fit each candidate on all of ``X`` and take the lowest
+    ``-2 log L + p log N`` (``p`` from :meth:`GaussianHMM.n_parameters`). ``"heldout"``: fit on
+    all sequences but the last fifth (at least one; with a single sequence, its first 80%)
+    and take the highest log-likelihood of the held-out frames. ``hmm_params`` go to
+    :class:`GaussianHMM` (``covariance_type``, ``n_iter``, ...). Returns
+    ``(best n_states, {n_states: score})``.
+    """
+    X = as_frames(X)
+    lengths = check_lengths(lengths, len(X))
+    candidates = [int(n) for n in candidates]
+    if not candidates:
+        raise InputError("candidates", "is empty")
+    if criterion == "bic":
+        train_x, train_len, test_x, test_len = X, lengths, None, None
+    elif criterion == "heldout":
+        if len(lengths) >= 2:
+            n_test = max(1, len(lengths) // 5)
+            split = int(lengths[:-n_test].sum())
+            train_len, test_len = lengths[:-n_test], lengths[-n_test:]
+        else:
+            split = int(round(0.8 * len(X)))
+            if not 1 <= split < len(X):
+                raise InputError("X", f"has too few frames ({len(X)}) to hold any out")
+            train_len, test_len = np.array([split]), np.array([len(X) - split])
+        train_x, test_x = X[:split], X[split:]
+    else:
+        raise InputError("criterion", f"must be 'bic' or 'heldout', got {criterion!r}")
+    if max(candidates) > len(train_x):
+        raise InputError("candidates", f"{max(candidates)} states need at least as many training frames, have {len(train_x)}")
+
+    scores = {}
+    for n in candidates:
+        model = GaussianHMM(n_states=n, random_state=random_state, **hmm_params).fit(train_x, train_len)
+        scores[n] = model.bic(train_x, train_len) if criterion == "bic" else model.score(test_x, test_len)
+    pick = min if criterion == "bic" else max
+    return pick(scores, key=scores.get), scores
