@@ -26,7 +26,7 @@ import warnings
 import numpy as np
 from hmmlearn import hmm as hmmlearn_hmm
 
-from pipeline.models.hmm import GaussianHMM
+from pipeline.models.hmm import GaussianHMM, floor_covariances
 
 N_STATES = 30
 N_DIMS = 10
@@ -56,10 +56,10 @@ class FlooredReference(hmmlearn_hmm.GaussianHMM):
 
     def _do_mstep(self, stats):
         super()._do_mstep(stats)
-        self._covars_ = _FLOOR._floor(self._covars_)
+        self._covars_ = floor_covariances(self._covars_, COVARIANCE_FLOOR, "full")
 
 
-_FLOOR = GaussianHMM(n_states=N_STATES, covariance_type="full")  # default covariance_floor
+COVARIANCE_FLOOR = GaussianHMM().covariance_floor  # our default
 
 
 def best_time_per_iter(fit) -> float:
@@ -117,7 +117,7 @@ def main() -> None:
         cases = [run_case(n_frames, n_sequences, rng) for n_frames, n_sequences in CASES]
     parameters = {
         "covariance_type": "full", "em_iterations": N_ITER, "repeats": REPEATS, "seed": SEED,
-        "init": "ours random init copied into hmmlearn", "hmmlearn_priors": "neutral (covars_prior=0)", "covariance_floor": _FLOOR.covariance_floor,
+        "init": "ours random init copied into hmmlearn", "hmmlearn_priors": "neutral (covars_prior=0)", "covariance_floor": COVARIANCE_FLOOR,
         "hmmlearn_floor": "ours (eigenvalue clip) applied after its M-step",
         "timing": "best of repeats, seconds per EM iteration",
     }

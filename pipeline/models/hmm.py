@@ -30,9 +30,9 @@ Training
 * ``init="random"`` (the paper: "we initialise the transition probabilities and the
   observation probabilities using random numbers"): random row-stochastic ``transmat_`` and
   ``startprob_`` (uniform draws, normalised), means from ``S`` distinct randomly chosen
-  frames, every covariance the data covariance. ``init="kmeans"``: means from
-  ``scipy.cluster.vq.kmeans2`` (k-means++ seeding), transitions counted along the k-means
-  label sequence (plus one), covariances the data covariance. Both are reproducible from
+  frames, every covariance the data covariance. ``init="kmeans"``: means from the best of
+  10 runs of ``scipy.cluster.vq.kmeans2`` (k-means++ seeding), transitions counted along
+  the k-means label sequence (plus one), covariances the data covariance. Both are reproducible from
   ``random_state``. ``warm_start=True`` skips initialisation when parameters are already set
   (by hand, by :meth:`GaussianHMM.from_arrays` or by an earlier fit).
 * **Covariance floor** (absolute, in squared data units): after every re-estimation, each
@@ -67,6 +67,8 @@ INITS = ("random", "kmeans")
 _LOG_2PI = np.log(2.0 * np.pi)
 #: A state with less posterior mass than this (in frames) keeps its previous parameters.
 _EMPTY_STATE = 1e-10
+#: k-means initialisation keeps the best of this many k-means++ runs.
+_KMEANS_RUNS = 10
 
 
 def _key(prefix: str, name: str) -> str:
@@ -385,12 +387,7 @@ class GaussianHMM:
             self.transmat_ = _normalize(rng.random((n_states, n_states)))
             self.means_ = X[rng.choice(n_frames, size=n_states, replace=False)].copy()
         else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # kmeans2 warns about empty clusters; they keep their seed
-                try:
-                    centroids, labels = kmeans2(X, n_states, minit="++", rng=rng)
-                except TypeError:  # scipy < 1.15 calls it seed
-                    centroids, labels = kmeans2(X, n_states, minit="++", seed=rng)
+            centroids, labels = _kmeans(X, n_states, rng)
             self.means_ = centroids.astype(float)
             starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
             follows = np.ones(n_frames, dtype=bool)
@@ -431,17 +428,7 @@ class GaussianHMM:
         self.means_, self.covars_ = new_means, new_covars
 
     def _floor(self, covars: np.ndarray) -> np.ndarray:
-        """Raise variances (diag) or covariance eigenvalues (full) below the floor to it."""
-        floor = self.covariance_floor
-        if self.covariance_type == "diag":
-            return np.maximum(covars, floor)
-        eigenvalues, eigenvectors = np.linalg.eigh(covars)
-        low = eigenvalues.min(axis=1) < floor
-        if low.any():
-            clipped = np.maximum(eigenvalues[low], floor)
-            covars = covars.copy()
-            covars[low] = np.einsum("sij,sj,skj->sik", eigenvectors[low], clipped, eigenvectors[low])
-        return covars
+        return floor_covariances(covars, self.covariance_floor, self.covariance_type)
 
     # -- inference --------------------------------------------------------------------------
 
@@ -646,6 +633,36 @@ class ForwardFilter:
         self.loglik += float(step)
         self.n_frames += 1
         return self.posterior
+
+
+def floor_covariances(covars: np.ndarray, floor: float, covariance_type: str) -> np.ndarray:
+    """Raise variances (``"diag"``, ``(S, D)``) or covariance eigenvalues (``"full"``, ``(S, D, D)``)
+    below ``floor`` to it: the maximum-likelihood covariance with no direction below the floor."""
+    if covariance_type == "diag":
+        return np.maximum(covars, floor)
+    eigenvalues, eigenvectors = np.linalg.eigh(covars)
+    low = eigenvalues.min(axis=1) < floor
+    if low.any():
+        clipped = np.maximum(eigenvalues[low], floor)
+        covars = covars.copy()
+        covars[low] = np.einsum("sij,sj,skj->sik", eigenvectors[low], clipped, eigenvectors[low])
+    return covars
+
+
+def _kmeans(X: np.ndarray, k: int, rng: np.random.Generator, runs: int = _KMEANS_RUNS):
+    """Best (lowest within-cluster squared error) of ``runs`` k-means++ runs: ``(centroids, labels)``."""
+    best = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # kmeans2 warns about empty clusters; they keep their seed
+        for _ in range(runs):
+            try:
+                centroids, labels = kmeans2(X, k, minit="++", rng=rng)
+            except TypeError:  # scipy < 1.15 calls it seed
+                centroids, labels = kmeans2(X, k, minit="++", seed=rng)
+            error = np.sum((X - centroids[labels]) ** 2)
+            if best is None or error < best[0]:
+                best = (error, centroids, labels)
+    return best[1], best[2]
 
 
 def _normalize(a: np.ndarray) -> np.ndarray:
