@@ -1,8 +1,8 @@
 """FastAPI application: REST for models and jobs, WebSocket pose streams, live mode, health and metrics.
 
-All errors are JSON ``{"error": {"code", "message", "field"?}}``. With ``VFRIEND_API_KEY`` set,
-every route but ``/healthz`` needs ``Authorization: Bearer <key>`` (WebSockets may pass
-``?token=<key>`` instead, since browsers cannot set headers on them).
+:func:`create_app` builds the app for a :class:`Settings`; the lifespan opens the store, starts
+the model registry (built-in models) and the job workers, and stops them again.
+:func:`write_openapi` writes the served OpenAPI document (``openapi.yaml``, ``make openapi``).
 """
 
 from __future__ import annotations
@@ -12,53 +12,86 @@ import hmac
 import json
 import logging
 import shutil
+import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated
 
 import msgpack
-from fastapi import Depends, FastAPI, File, Form, Query, Request, UploadFile, WebSocket, WebSocketDisconnect
+from fastapi import Depends, FastAPI, File, Form, Query, Request, UploadFile, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.websockets import WebSocketDisconnect
 
 from pipeline.errors import InputError
 
 from . import __version__
 from .jobs import JobManager, QueueFull
-from .registry import ModelNotReady, ModelRegistry
+from .live import LiveOptions, LiveStats, serve_live
+from .registry import ModelNotReady, ModelRegistry, UnknownModel
 from .schemas import (
-    ErrorResponse, Health, JobCreated, JobInfo, JobList, ModelInfo, ModelList, Readiness, Sample, SampleList, StageFigures,
-    SynthModelRequest,
+    ErrorResponse, Health, JobCreated, JobInfo, JobList, JobOptions, ModelInfo, ModelList, Readiness, Sample, SampleList,
+    StageFigures, SynthModelRequest,
 )
 from .settings import Settings
 from .store import JOB_STATES, JobRow, ModelRow, Store, new_id
-from .uploads import UploadTooLarge, check_video, save_upload
+from .uploads import BodyLimit, FORM_OVERHEAD_BYTES, VideoRejected, check_video, error_body, save_upload
 
 log = logging.getLogger("vfriend.app")
 
-ERRORS = {code: {"model": ErrorResponse} for code in (400, 401, 404, 409, 413, 415, 422, 503)}
+#: Video file extensions kept for the saved input (anything else is saved as ``input.video``).
+VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".webm", ".mkv", ".avi")
+
+DESCRIPTION = """
+Upload a video of one person; get back a virtual partner who reacts to them — the composited
+video, and the tracked person's and the friend's 3D poses as a stream while the job runs.
+
+**Errors** are always `{"error": {"code", "message", "field"?}}`.
+
+**Auth**: with `VFRIEND_API_KEY` set, every route but `/healthz` needs
+`Authorization: Bearer <key>`; WebSockets may pass `?token=<key>` instead (browsers cannot set
+headers on them).
+
+**WebSockets** (not describable in OpenAPI; both send binary msgpack messages):
+
+- `WS /v1/jobs/{job_id}/stream[?from=N]` — one message per frame, in order, from frame
+  position `N` (default 0): `{"type": "frame", "frame", "timestamp", "a_pose", "b_pose",
+  "state", "confidence", "sent_at"}` (poses: 14 × [x, y, z] metres, world, y up, or null;
+  `sent_at`: the server's Unix time when it sent the message), then one
+  `{"type": "summary", "state", ...}` and a normal close. A late or reconnecting client gets
+  every frame from `N` on, none lost or repeated; many clients may watch one job. Refused
+  with HTTP 401 / 404 / 422 before the upgrade (error body as above).
+- `WS /v1/live?model=ID[&lag=0&layers=L&particles=P&warmup=15]` — send
+  `{"jpeg": <bytes>, "t": <any>}` per webcam frame; each processed frame is answered with
+  `{"type": "live", "seq", "frame", "a_pose", "b_pose", "state", "confidence", "learning",
+  "dropped", "t"}`; frames it cannot keep up with are dropped (the oldest waiting first) and
+  counted in `dropped`; a message it cannot use is answered `{"type": "error", "seq",
+  "message"}` and the connection stays open.
+"""
+
+AUTH_ERRORS = {401: {"model": ErrorResponse, "description": "missing or wrong API key"}}
+ERRORS = {**AUTH_ERRORS, 422: {"model": ErrorResponse, "description": "a malformed parameter (the field is named)"}}
+NOT_FOUND = {404: {"model": ErrorResponse, "description": "no such job or model"}}
 
 
 class ApiError(Exception):
-    """An error answered as ``{"error": {...}}`` with ``status``."""
+    """An error answered as ``{"error": {"code", "message", "field"?}}`` with HTTP ``status``."""
 
     def __init__(self, status: int, code: str, message: str, field: str | None = None):
         self.status, self.code, self.message, self.field = status, code, message, field
 
 
-def _error_body(code: str, message: str, field: str | None = None) -> dict:
-    detail = {"code": code, "message": message}
-    if field is not None:
-        detail["field"] = field
-    return {"error": detail}
+def _first_validation_error(errors: list[dict], prefixes=("body", "query", "path", "form", "header")) -> tuple[str | None, str]:
+    first = errors[0] if errors else {}
+    location = [str(p) for p in first.get("loc", ()) if p not in prefixes]
+    field = ".".join(location) or None
+    message = first.get("msg", "invalid request")
+    return field, f"{field}: {message}" if field else message
 
 
 # --- dependencies -----------------------------------------------------------------------------
-def get_settings(request: Request) -> Settings:
-    return request.app.state.settings
-
-
 def get_store(request: Request) -> Store:
     return request.app.state.store
 
@@ -71,20 +104,27 @@ def get_registry(request: Request) -> ModelRegistry:
     return request.app.state.registry
 
 
-def _key_matches(settings: Settings, presented: str | None) -> bool:
+def key_matches(settings: Settings, presented: str | None) -> bool:
+    """True if auth is off, or ``presented`` equals the API key (compared in constant time)."""
     if settings.api_key is None:
         return True
     return presented is not None and hmac.compare_digest(presented.encode(), settings.api_key.encode())
 
 
-def require_api_key(request: Request, settings: Annotated[Settings, Depends(get_settings)]) -> None:
-    header = request.headers.get("authorization", "")
-    token = header[7:] if header.lower().startswith("bearer ") else None
-    if not _key_matches(settings, token):
+def _bearer(headers) -> str | None:
+    header = headers.get("authorization", "")
+    return header[7:].strip() if header[:7].lower() == "bearer " else None
+
+
+def require_api_key(request: Request) -> None:
+    if not key_matches(request.app.state.settings, _bearer(request.headers)):
         raise ApiError(401, "unauthorized", "missing or wrong API key: send 'Authorization: Bearer <key>'")
 
 
 Auth = Depends(require_api_key)
+StoreDep = Annotated[Store, Depends(get_store)]
+JobsDep = Annotated[JobManager, Depends(get_jobs)]
+RegistryDep = Annotated[ModelRegistry, Depends(get_registry)]
 
 
 def _job_info(job: JobRow) -> JobInfo:
@@ -94,9 +134,10 @@ def _job_info(job: JobRow) -> JobInfo:
     return JobInfo(
         id=job.id, state=job.state, model=job.model_id, created_at=job.created_at, started_at=job.started_at,
         finished_at=job.finished_at, progress=progress, frames_done=job.frames_done, frames_total=job.frames_total,
-        options=job.options, stages={k: StageFigures(**v) for k, v in (job.stages or {}).items()},
-        summary=job.summary, error=job.error, status_url=base, stream_url=f"{base}/stream", video_url=f"{base}/video",
-        poses_url=f"{base}/poses",
+        options=JobOptions(**{k: job.options[k] for k in ("lag", "layers", "particles")}),
+        stages={k: StageFigures(**v) for k, v in (job.stages or {}).items()},
+        summary=job.summary, error=job.error, input_name=job.upload_name, status_url=base, stream_url=f"{base}/stream",
+        video_url=f"{base}/video", poses_url=f"{base}/poses",
     )
 
 
@@ -107,49 +148,55 @@ def _model_info(row: ModelRow) -> ModelInfo:
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service for ``settings`` (default: :meth:`Settings.from_env`)."""
     settings = settings or Settings.from_env()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        settings.data_dir.mkdir(parents=True, exist_ok=True)
-        settings.uploads_dir.mkdir(parents=True, exist_ok=True)
+        for folder in (settings.data_dir, settings.uploads_dir):
+            folder.mkdir(parents=True, exist_ok=True)
+        for leftover in settings.uploads_dir.iterdir():  # motion uploads a stopped server never trained on
+            leftover.unlink(missing_ok=True)
         store = Store(settings.database)
         registry = ModelRegistry(settings, store)
         jobs = JobManager(settings, store, registry)
-        app.state.settings, app.state.store, app.state.registry, app.state.jobs = settings, store, registry, jobs
+        app.state.store, app.state.registry, app.state.jobs = store, registry, jobs
         await registry.start()
         await jobs.start()
+        log.info("serving from %s (concurrency %d, auth %s)", settings.data_dir, settings.concurrency,
+                 "on" if settings.api_key else "off")
         try:
             yield
         finally:
             await jobs.stop()
             await registry.stop()
 
-    app = FastAPI(
-        title="Virtual Friend",
-        version=__version__,
-        summary="Upload a video of one person; get back a virtual partner who reacts to them, as video and a live 3D pose stream.",
-        lifespan=lifespan,
-    )
+    app = FastAPI(title="Virtual Friend", version=__version__, description=DESCRIPTION.strip(), lifespan=lifespan,
+                  summary="A virtual partner who reacts to the person in your video: REST uploads, WebSocket pose streams.")
     app.state.settings = settings
+    app.state.live = LiveStats()
+    app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes + FORM_OVERHEAD_BYTES)
 
     # --- errors ------------------------------------------------------------------------------
     @app.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError):
-        return JSONResponse(_error_body(exc.code, exc.message, exc.field), status_code=exc.status)
+        return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
-        first = exc.errors()[0] if exc.errors() else {}
-        location = [str(p) for p in first.get("loc", ()) if p not in ("body", "query", "path", "form", "header")]
-        field = ".".join(location) or None
-        message = first.get("msg", "invalid request")
-        return JSONResponse(_error_body("invalid_request", f"{field}: {message}" if field else message, field), status_code=422)
+        field, message = _first_validation_error(list(exc.errors()))
+        return JSONResponse(error_body("invalid_request", message, field), status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):
-        codes = {404: "not_found", 405: "method_not_allowed", 413: "too_large"}
-        return JSONResponse(_error_body(codes.get(exc.status_code, "http_error"), str(exc.detail)), status_code=exc.status_code)
+        codes = {400: "bad_request", 404: "not_found", 405: "method_not_allowed", 413: "too_large"}
+        return JSONResponse(error_body(codes.get(exc.status_code, "http_error"), str(exc.detail)), status_code=exc.status_code,
+                            headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _internal_error(request: Request, exc: Exception):
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return JSONResponse(error_body("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)
 
     # --- health ------------------------------------------------------------------------------
     @app.get("/healthz", response_model=Health, tags=["health"])
@@ -157,94 +204,120 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """Liveness: the process answers. Never needs the API key."""
         return Health(status="ok")
 
-    @app.get("/readyz", response_model=Readiness, responses={503: {"model": Readiness}}, tags=["health"], dependencies=[Auth])
-    async def readyz(store: Annotated[Store, Depends(get_store)], jobs: Annotated[JobManager, Depends(get_jobs)]):
-        """Readiness: the built-in models are trained and jobs can run."""
-        models = {a: (row.state if (row := store.model(f"synth-{a}")) else "missing") for a in settings.builtin_models}
+    @app.get("/readyz", response_model=Readiness, tags=["health"], dependencies=[Auth],
+             responses={**AUTH_ERRORS, 503: {"model": Readiness, "description": "built-in models are still being built (or failed)"}})
+    async def readyz(registry: RegistryDep, jobs: JobsDep):
+        """Readiness: 200 once every built-in model is trained and jobs can run, 503 before."""
+        models = registry.builtin_states()
         ready = all(state == "ready" for state in models.values())
-        body = Readiness(ready=ready, models=models, queued_jobs=jobs.queued)
+        body = Readiness(ready=ready, models=models, queued_jobs=jobs.queued, running_jobs=jobs.running)
         return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
 
-    @app.get("/metrics", response_class=PlainTextResponse, tags=["health"], dependencies=[Auth])
-    async def metrics(store: Annotated[Store, Depends(get_store)], jobs: Annotated[JobManager, Depends(get_jobs)]) -> str:
-        """Prometheus text: jobs by state, frames processed, stage frames per second."""
+    @app.get("/metrics", response_class=PlainTextResponse, tags=["health"], dependencies=[Auth], responses=AUTH_ERRORS)
+    async def metrics(store: StoreDep, jobs: JobsDep) -> str:
+        """Prometheus text: jobs by state, frames processed, stage frames per second, live mode."""
+        live: LiveStats = app.state.live
+        counts = await asyncio.to_thread(store.count_jobs_by_state)
         lines = ["# HELP vfriend_jobs Jobs by state.", "# TYPE vfriend_jobs gauge"]
-        lines += [f'vfriend_jobs{{state="{s}"}} {n}' for s, n in store.count_jobs_by_state().items()]
-        lines += ["# HELP vfriend_frames_processed_total Video frames through the pipeline since start.",
+        lines += [f'vfriend_jobs{{state="{s}"}} {n}' for s, n in counts.items()]
+        lines += ["# HELP vfriend_frames_processed_total Video frames finished by jobs since the server started.",
                   "# TYPE vfriend_frames_processed_total counter", f"vfriend_frames_processed_total {jobs.frames_processed}",
-                  "# HELP vfriend_stage_fps Frames per second of each pipeline stage in the latest job.",
+                  "# HELP vfriend_stage_fps Frames per second of each pipeline stage, as last reported by a job.",
                   "# TYPE vfriend_stage_fps gauge"]
         lines += [f'vfriend_stage_fps{{stage="{name}"}} {fps:.3f}' for name, fps in sorted(jobs.stage_fps.items())]
+        lines += ["# HELP vfriend_live_sessions Live connections open.", "# TYPE vfriend_live_sessions gauge",
+                  f"vfriend_live_sessions {live.sessions}",
+                  "# HELP vfriend_live_frames_total Live frames processed.", "# TYPE vfriend_live_frames_total counter",
+                  f"vfriend_live_frames_total {live.frames}",
+                  "# HELP vfriend_live_frames_dropped_total Live frames dropped because the server was busy.",
+                  "# TYPE vfriend_live_frames_dropped_total counter", f"vfriend_live_frames_dropped_total {live.dropped}"]
         return "\n".join(lines) + "\n"
 
     # --- models ------------------------------------------------------------------------------
-    @app.get("/v1/models", response_model=ModelList, tags=["models"], dependencies=[Auth], responses=ERRORS)
-    async def list_models(store: Annotated[Store, Depends(get_store)]) -> ModelList:
-        return ModelList(models=[_model_info(r) for r in store.models()])
+    @app.get("/v1/models", response_model=ModelList, tags=["models"], dependencies=[Auth], responses=AUTH_ERRORS)
+    async def list_models(store: StoreDep) -> ModelList:
+        """Every model: the built-in ones first, then by creation time."""
+        return ModelList(models=[_model_info(r) for r in await asyncio.to_thread(store.models)])
 
     @app.post(
-        "/v1/models", response_model=ModelInfo, status_code=202, tags=["models"], dependencies=[Auth], responses=ERRORS,
+        "/v1/models", response_model=ModelInfo, status_code=202, tags=["models"], dependencies=[Auth],
+        responses={**ERRORS, 413: {"model": ErrorResponse, "description": "upload over the size limit"},
+                   415: {"model": ErrorResponse, "description": "neither JSON nor a multipart upload of .npz / .bvh files"}},
         openapi_extra={"requestBody": {"required": True, "content": {
             "application/json": {"schema": SynthModelRequest.model_json_schema()},
             "multipart/form-data": {"schema": {"type": "object", "required": ["file"], "properties": {
-                "file": {"type": "array", "items": {"type": "string", "format": "binary"}, "maxItems": 2,
-                         "description": "a native .npz interaction file, or a BVH pair (two .bvh files, A then B)"},
-                "action": {"type": "string", "description": "the action label, where the data holds several"},
-                "name": {"type": "string"}, "seed": {"type": "integer", "minimum": 0}}}},
+                "file": {"type": "array", "items": {"type": "string", "format": "binary"}, "minItems": 1, "maxItems": 2,
+                         "description": "one native .npz interaction file (vfriend data synth), or a BVH pair (A's then B's)"},
+                "action": {"type": "string", "description": "the action to train, where the data holds several"},
+                "name": {"type": "string", "maxLength": 200},
+                "seed": {"type": "integer", "minimum": 0},
+                "n_states": {"type": "integer", "minimum": 2, "maximum": 60,
+                             "description": "HMM states (default: chosen by BIC among 20, 25, ..., 40)"}}}},
         }}},
     )
-    async def create_model(request: Request, registry: Annotated[ModelRegistry, Depends(get_registry)]) -> ModelInfo:
-        """Train a model in the background, from the synthesiser (JSON) or from uploaded motion files (multipart)."""
-        content_type = request.headers.get("content-type", "")
+    async def create_model(request: Request, registry: RegistryDep) -> ModelInfo:
+        """Train a model in the background — from the synthesiser (JSON body) or from uploaded motion
+        files (multipart) — answered 202 at once; poll ``status_url`` until ``ready`` or ``failed``."""
+        content_type = request.headers.get("content-type", "").lower()
         if content_type.startswith("application/json"):
             try:
                 body = SynthModelRequest.model_validate_json(await request.body())
-            except ValueError as exc:
-                errors = getattr(exc, "errors", lambda: [])()
-                field = ".".join(str(p) for p in errors[0]["loc"]) if errors else None
-                raise ApiError(422, "invalid_request", f"{field}: {errors[0]['msg']}" if errors else str(exc), field) from None
-            return _model_info(registry.create_from_synth(body.synth, body.takes, body.seed))
+            except ValidationError as exc:
+                field, message = _first_validation_error(exc.errors())
+                raise ApiError(422, "invalid_request", message, field) from None
+            return _model_info(registry.create_from_synth(body.synth, body.takes, body.seed, body.n_states))
         if content_type.startswith("multipart/form-data"):
             return _model_info(await _model_from_upload(request, registry))
-        raise ApiError(415, "unsupported_media_type", "send JSON {\"synth\": ACTION} or a multipart upload with 'file'", "content-type")
+        raise ApiError(415, "unsupported_media_type",
+                       "send JSON {\"synth\": ACTION, ...} or a multipart upload with 'file'", "content-type")
 
     async def _model_from_upload(request: Request, registry: ModelRegistry) -> ModelRow:
-        form = await request.form(max_files=2, max_fields=10)
+        try:
+            form = await request.form(max_files=2, max_fields=10)
+        except Exception as exc:  # noqa: BLE001 - a malformed multipart body is the client's error
+            raise ApiError(422, "invalid_request", f"the multipart body cannot be parsed: {exc}", "file") from None
         uploads = [f for f in form.getlist("file") if hasattr(f, "read")]
         if not uploads:
             raise ApiError(422, "invalid_request", "file: upload one .npz file or two .bvh files", "file")
         suffixes = [Path(f.filename or "").suffix.lower() for f in uploads]
         if not (suffixes == [".npz"] or suffixes == [".bvh", ".bvh"]):
             raise ApiError(415, "unsupported_media_type", f"file: expected one .npz or two .bvh files, got {suffixes}", "file")
-        try:
-            seed = int(form.get("seed") or 0)
-        except ValueError:
-            raise ApiError(422, "invalid_request", "seed: expected an integer", "seed") from None
+        seed = _form_int(form.get("seed"), "seed", 0, 0, 2**31 - 1)
+        n_states = _form_int(form.get("n_states"), "n_states", None, 2, 60)
+        action = str(form.get("action") or "").strip() or None
+        client_names = [Path(f.filename or "upload").name[:200] for f in uploads]
         saved = []
         for upload, suffix in zip(uploads, suffixes):
             target = settings.uploads_dir / f"{new_id()}{suffix}"  # never the client's file name
-            try:
-                await save_upload(upload, target, settings.max_upload_bytes)
-            except UploadTooLarge as exc:
-                for path in saved + [target]:
-                    path.unlink(missing_ok=True)
-                raise ApiError(413, "too_large", str(exc), "file") from None
+            await save_upload(upload, target)
             saved.append(target)
-        action = form.get("action") or None
-        name = str(form.get("name") or ", ".join(Path(f.filename or "upload").name for f in uploads))[:200]
-        return registry.create_from_files(saved, name=name, action=action, seed=seed)
+        name = str(form.get("name") or ", ".join(client_names))[:200]
+        return registry.create_from_files(saved, client_names, name=name, action=action, seed=seed, n_states=n_states)
 
-    @app.get("/v1/models/{model_id}", response_model=ModelInfo, tags=["models"], dependencies=[Auth], responses=ERRORS)
-    async def get_model(model_id: str, store: Annotated[Store, Depends(get_store)]) -> ModelInfo:
-        row = store.model(model_id)
+    def _form_int(value, field: str, default: int | None, low: int, high: int) -> int | None:
+        if value is None or str(value).strip() == "":
+            return default
+        try:
+            number = int(str(value))
+        except ValueError:
+            raise ApiError(422, "invalid_request", f"{field}: expected an integer, got {str(value)[:40]!r}", field) from None
+        if not low <= number <= high:
+            raise ApiError(422, "invalid_request", f"{field}: expected {low} to {high}, got {number}", field)
+        return number
+
+    @app.get("/v1/models/{model_id}", response_model=ModelInfo, tags=["models"], dependencies=[Auth],
+             responses={**ERRORS, **NOT_FOUND})
+    async def get_model(model_id: str, store: StoreDep) -> ModelInfo:
+        row = await asyncio.to_thread(store.model, model_id)
         if row is None:
             raise ApiError(404, "not_found", f"no model '{model_id}'", "model_id")
         return _model_info(row)
 
-    @app.delete("/v1/models/{model_id}", status_code=204, tags=["models"], dependencies=[Auth], responses=ERRORS)
-    async def delete_model(model_id: str, store: Annotated[Store, Depends(get_store)],
-                           registry: Annotated[ModelRegistry, Depends(get_registry)]) -> Response:
-        row = store.model(model_id)
+    @app.delete("/v1/models/{model_id}", status_code=204, tags=["models"], dependencies=[Auth],
+                responses={**ERRORS, **NOT_FOUND, 409: {"model": ErrorResponse, "description": "a built-in model"}})
+    async def delete_model(model_id: str, store: StoreDep, registry: RegistryDep) -> Response:
+        """Remove a model and its file (built-in models cannot be removed)."""
+        row = await asyncio.to_thread(store.model, model_id)
         if row is None:
             raise ApiError(404, "not_found", f"no model '{model_id}'", "model_id")
         if row.builtin:
@@ -253,101 +326,116 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return Response(status_code=204)
 
     # --- jobs --------------------------------------------------------------------------------
-    @app.post("/v1/jobs", response_model=JobCreated, status_code=201, tags=["jobs"], dependencies=[Auth], responses=ERRORS)
+    @app.post("/v1/jobs", response_model=JobCreated, status_code=201, tags=["jobs"], dependencies=[Auth],
+              responses={**ERRORS, **NOT_FOUND,
+                         409: {"model": ErrorResponse, "description": "the model is not ready"},
+                         413: {"model": ErrorResponse, "description": "upload over the size limit"},
+                         415: {"model": ErrorResponse, "description": "not a video (empty, or no known container)"},
+                         503: {"model": ErrorResponse, "description": "too many jobs are waiting"}})
     async def create_job(
-        request: Request,
-        video: Annotated[UploadFile, File(description="the video of one person (mp4, webm, mkv, avi, mov)")],
+        store: StoreDep,
+        jobs: JobsDep,
+        video: Annotated[UploadFile, File(description="the video of one person, static camera (mp4, mov, webm, mkv, avi)")],
         model: Annotated[str, Form(min_length=1, max_length=100, description="model id, e.g. synth-handshake")],
-        store: Annotated[Store, Depends(get_store)],
-        jobs: Annotated[JobManager, Depends(get_jobs)],
         lag: Annotated[int, Form(ge=0, le=120, description="trellis lag in frames")] = 10,
-        layers: Annotated[int, Form(ge=1, le=30, description="annealing layers")] = 10,
+        layers: Annotated[int, Form(ge=1, le=30, description="annealing layers of the tracker")] = 10,
         particles: Annotated[int, Form(ge=16, le=4096, description="particles per layer")] = 256,
     ) -> JobCreated:
-        """Upload a video and start a job: 201 with where to watch it."""
-        row = store.model(model)
+        """Upload a video and start a job: 201 with where to watch it. The video is checked by
+        decoding it first; limits on size, duration and frame size apply."""
+        row = await asyncio.to_thread(store.model, model)
         if row is None:
             raise ApiError(404, "not_found", f"no model '{model}'", "model")
         if row.state != "ready":
             raise ApiError(409, "model_not_ready", f"model '{model}' is {row.state}" + (f": {row.error}" if row.error else ""), "model")
         job_id = new_id()
         directory = jobs.job_dir(job_id)
-        directory.mkdir(parents=True, exist_ok=True)
+        directory.mkdir(parents=True)
         suffix = Path(video.filename or "").suffix.lower()
-        target = directory / f"input{suffix if suffix in ('.mp4', '.webm', '.mkv', '.avi', '.mov', '.m4v') else '.video'}"
+        target = directory / f"input{suffix if suffix in VIDEO_SUFFIXES else '.video'}"  # never the client's name
         try:
-            await save_upload(video, target, settings.max_upload_bytes)
+            await save_upload(video, target)
             info = await asyncio.to_thread(check_video, target, settings)
-        except UploadTooLarge as exc:
-            shutil.rmtree(directory, ignore_errors=True)
-            raise ApiError(413, "too_large", str(exc), "video") from None
-        except InputError as exc:
-            shutil.rmtree(directory, ignore_errors=True)
-            unreadable = "not a video" in exc.problem or "container" in exc.problem or "empty (0 bytes)" in exc.problem
-            status, code = (415, "unsupported_video") if unreadable else (422, "invalid_video")
-            raise ApiError(status, code, f"video: {exc.problem}", "video") from None
+        except VideoRejected as exc:
+            await asyncio.to_thread(shutil.rmtree, directory, True)
+            raise ApiError(exc.status, exc.code, exc.message, "video") from None
+        except BaseException:
+            await asyncio.to_thread(shutil.rmtree, directory, True)
+            raise
         options = {"lag": lag, "layers": layers, "particles": particles}
-        store.add_job(job_id, model, options, (video.filename or "")[:200], info.frames)
+        await asyncio.to_thread(store.add_job, job_id, model, options, (video.filename or "")[:200], info.frames)
         try:
             jobs.submit(job_id)
         except QueueFull as exc:
             store.delete_job(job_id)
-            shutil.rmtree(directory, ignore_errors=True)
+            await asyncio.to_thread(shutil.rmtree, directory, True)
             raise ApiError(503, "busy", str(exc)) from None
         base = f"/v1/jobs/{job_id}"
         return JobCreated(id=job_id, status_url=base, stream_url=f"{base}/stream", video_url=f"{base}/video")
 
     @app.get("/v1/jobs", response_model=JobList, tags=["jobs"], dependencies=[Auth], responses=ERRORS)
     async def list_jobs(
-        store: Annotated[Store, Depends(get_store)],
+        store: StoreDep,
         limit: Annotated[int, Query(ge=1, le=200)] = 50,
         offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
         state: Annotated[str | None, Query(pattern="^(" + "|".join(JOB_STATES) + ")$")] = None,
     ) -> JobList:
-        rows, total = store.jobs(limit=limit, offset=offset, state=state)
+        """Jobs, newest first, ``limit`` at a time from ``offset``; optionally only those in ``state``."""
+        rows, total = await asyncio.to_thread(store.jobs, limit, offset, state)
         return JobList(jobs=[_job_info(r) for r in rows], total=total, limit=limit, offset=offset)
 
-    def _job_or_404(store: Store, job_id: str) -> JobRow:
-        job = store.job(job_id)
+    async def _job_or_404(store: Store, job_id: str) -> JobRow:
+        job = await asyncio.to_thread(store.job, job_id)
         if job is None:
             raise ApiError(404, "not_found", f"no job '{job_id}'", "job_id")
         return job
 
-    @app.get("/v1/jobs/{job_id}", response_model=JobInfo, tags=["jobs"], dependencies=[Auth], responses=ERRORS)
-    async def get_job(job_id: str, store: Annotated[Store, Depends(get_store)]) -> JobInfo:
-        return _job_info(_job_or_404(store, job_id))
+    @app.get("/v1/jobs/{job_id}", response_model=JobInfo, tags=["jobs"], dependencies=[Auth], responses={**ERRORS, **NOT_FOUND})
+    async def get_job(job_id: str, store: StoreDep) -> JobInfo:
+        """State, progress, per-stage figures (live while it runs), the summary once done, the error if it failed."""
+        return _job_info(await _job_or_404(store, job_id))
 
     @app.get("/v1/jobs/{job_id}/video", tags=["jobs"], dependencies=[Auth], response_class=FileResponse,
-             responses={**ERRORS, 200: {"content": {"video/webm": {}, "video/mp4": {}}, "description": "the composited video (HTTP Range supported)"},
-                        206: {"description": "partial content (HTTP Range)"}})
-    async def get_video(job_id: str, store: Annotated[Store, Depends(get_store)], jobs: Annotated[JobManager, Depends(get_jobs)],
-                        format: Annotated[str, Query(pattern="^(webm|mp4)$")] = "webm"):
-        job = _job_or_404(store, job_id)
+             responses={**ERRORS, **NOT_FOUND,
+                        200: {"content": {"video/webm": {}, "video/mp4": {}}, "description": "the composited video"},
+                        206: {"content": {"video/webm": {}, "video/mp4": {}}, "description": "part of it (HTTP Range)"},
+                        409: {"model": ErrorResponse, "description": "the job is not done"},
+                        416: {"description": "the requested range is not satisfiable"}})
+    async def get_video(job_id: str, store: StoreDep, jobs: JobsDep,
+                        format: Annotated[str, Query(pattern="^(webm|mp4)$", description="webm (VP8) or mp4 (MPEG-4 Part 2)")] = "webm"):
+        """The composited video once the job is done; HTTP Range requests are answered 206."""
+        job = await _job_or_404(store, job_id)
         path = jobs.job_dir(job_id) / f"friend.{format}"
         if job.state != "done" or not path.exists():
             raise ApiError(409, "not_ready", f"job '{job_id}' is {job.state}: the video exists once it is done", "job_id")
         return FileResponse(path, media_type=f"video/{format}", filename=f"friend-{job_id}.{format}")
 
     @app.get("/v1/jobs/{job_id}/poses", tags=["jobs"], dependencies=[Auth],
-             responses={**ERRORS, 200: {"content": {"application/x-msgpack": {}, "application/json": {}},
-                                        "description": "the pose stream: msgpack records, or JSON {frames, summary} with Accept: application/json"}})
-    async def get_poses(job_id: str, request: Request, store: Annotated[Store, Depends(get_store)],
-                        jobs: Annotated[JobManager, Depends(get_jobs)]):
-        job = _job_or_404(store, job_id)
+             responses={**ERRORS, **NOT_FOUND,
+                        200: {"content": {"application/x-msgpack": {}, "application/json": {"schema": {
+                            "type": "object", "properties": {"frames": {"type": "array", "items": {"type": "object"}},
+                                                             "summary": {"type": ["object", "null"]}}}}},
+                              "description": "the pose records (msgpack stream), or JSON {frames, summary} with Accept: application/json"},
+                        409: {"model": ErrorResponse, "description": "the job has no poses yet"}})
+    async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDep):
+        """The pose stream file: msgpack records back to back (the last one the summary), or JSON with
+        ``Accept: application/json``. While a job runs it holds the frames done so far."""
+        from pipeline.posestream import read_pose_stream
+
+        job = await _job_or_404(store, job_id)
         path = jobs.job_dir(job_id) / "poses.msgpack"
         if not path.exists():
             raise ApiError(409, "not_ready", f"job '{job_id}' is {job.state} and has no poses yet", "job_id")
         if "application/json" in request.headers.get("accept", ""):
-            from pipeline.posestream import read_pose_stream
-
             frames, summary = await asyncio.to_thread(read_pose_stream, path)
             return JSONResponse({"frames": frames, "summary": summary})
         return Response(await asyncio.to_thread(path.read_bytes), media_type="application/x-msgpack")
 
-    @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"], dependencies=[Auth], responses=ERRORS)
-    async def delete_job(job_id: str, store: Annotated[Store, Depends(get_store)], jobs: Annotated[JobManager, Depends(get_jobs)]) -> Response:
-        """Cancel the job if it is running and remove it and its files."""
-        _job_or_404(store, job_id)
+    @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"], dependencies=[Auth], responses={**ERRORS, **NOT_FOUND})
+    async def delete_job(job_id: str, store: StoreDep, jobs: JobsDep) -> Response:
+        """A queued or running job is cancelled: it stops, its files are removed, and it stays
+        listed as ``cancelled``. A finished job is removed with its files."""
+        await _job_or_404(store, job_id)
         await jobs.delete(job_id)
         return Response(status_code=204)
 
@@ -356,72 +444,93 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         found: dict[str, Path] = {}
         for folder in (settings.data_dir / "samples", *settings.sample_dirs):
             for path in sorted(Path(folder).glob("*")):
-                if path.suffix.lower() in (".mp4", ".webm", ".mkv", ".avi") and path.is_file():
+                if path.suffix.lower() in VIDEO_SUFFIXES and path.is_file():
                     found.setdefault(f"{Path(folder).name}-{path.name}", path)
         return found
 
-    @app.get("/v1/samples", response_model=SampleList, tags=["samples"], dependencies=[Auth], responses=ERRORS)
+    @app.get("/v1/samples", response_model=SampleList, tags=["samples"], dependencies=[Auth], responses=AUTH_ERRORS)
     async def list_samples() -> SampleList:
-        """Sample videos the server offers (for example the input video the demo renders)."""
-        return SampleList(samples=[Sample(name=name, url=f"/v1/samples/{name}") for name in _samples()])
+        """Sample videos the server offers (the data dir's ``samples/`` and ``vfriend serve --samples DIR``)."""
+        return SampleList(samples=[Sample(name=name, url=f"/v1/samples/{name}") for name in await asyncio.to_thread(_samples)])
 
     @app.get("/v1/samples/{name}", tags=["samples"], dependencies=[Auth], response_class=FileResponse,
-             responses={**ERRORS, 200: {"content": {"video/mp4": {}}, "description": "the sample video"}})
+             responses={**ERRORS, **NOT_FOUND, 200: {"content": {"video/mp4": {}}, "description": "the sample video"}})
     async def get_sample(name: str):
-        path = _samples().get(name)
+        path = (await asyncio.to_thread(_samples)).get(name)
         if path is None:
             raise ApiError(404, "not_found", f"no sample '{name}'", "name")
         return FileResponse(path, filename=path.name)
 
     # --- websockets ----------------------------------------------------------------------------
+    async def _refuse(websocket: WebSocket, status: int, code: str, message: str, field: str | None = None) -> None:
+        """Refuse a WebSocket before the upgrade: an HTTP error response where the server supports
+        it (uvicorn does), else accept and close with code 4000 + status."""
+        if "websocket.http.response" in websocket.scope.get("extensions", {}):
+            await websocket.send_denial_response(JSONResponse(error_body(code, message, field), status_code=status))
+        else:
+            await websocket.accept()
+            await websocket.close(code=4000 + status, reason=message[:120])
+
     def _ws_authorised(websocket: WebSocket) -> bool:
-        header = websocket.headers.get("authorization", "")
-        token = header[7:] if header.lower().startswith("bearer ") else websocket.query_params.get("token")
-        return _key_matches(settings, token)
+        return key_matches(settings, _bearer(websocket.headers) or websocket.query_params.get("token"))
 
     @app.websocket("/v1/jobs/{job_id}/stream")
     async def stream_job(websocket: WebSocket, job_id: str):
         """One binary msgpack message per frame (from ``?from=N``), then a summary message, then close."""
         if not _ws_authorised(websocket):
-            await websocket.close(code=4401, reason="missing or wrong API key")
-            return
+            return await _refuse(websocket, 401, "unauthorized", "missing or wrong API key: send ?token=<key> or a Bearer header")
+        raw = websocket.query_params.get("from", "0")
+        if not raw.isdigit():
+            return await _refuse(websocket, 422, "invalid_request", f"from: expected a frame number >= 0, got {raw[:20]!r}", "from")
         store: Store = websocket.app.state.store
         jobs: JobManager = websocket.app.state.jobs
-        try:
-            start = int(websocket.query_params.get("from", 0))
-            if start < 0:
-                raise ValueError
-        except ValueError:
-            await websocket.close(code=4422, reason="'from' must be a frame number >= 0")
-            return
-        if store.job(job_id) is None:
-            await websocket.close(code=4404, reason=f"no job '{job_id}'")
-            return
+        if await asyncio.to_thread(store.job, job_id) is None:
+            return await _refuse(websocket, 404, "not_found", f"no job '{job_id}'", "job_id")
         await websocket.accept()
         try:
-            async for record in jobs.records(job_id, start):
+            async for record in jobs.records(job_id, int(raw)):
+                record = {**record, "sent_at": time.time()}
                 await websocket.send_bytes(msgpack.packb(record, use_bin_type=True))
             await websocket.close()
-        except (WebSocketDisconnect, RuntimeError):
+        except (WebSocketDisconnect, RuntimeError, OSError):
             pass  # the client went away; the job goes on
 
     @app.websocket("/v1/live")
     async def live(websocket: WebSocket):
-        """Live mode: send msgpack ``{"jpeg": bytes}`` frames; each answered with the tracked and the friend's pose."""
+        """Live mode: send msgpack ``{"jpeg": bytes}`` frames; each processed one is answered with the tracked and the friend's pose."""
         if not _ws_authorised(websocket):
-            await websocket.close(code=4401, reason="missing or wrong API key")
-            return
-        from .live import serve_live
-
+            return await _refuse(websocket, 401, "unauthorized", "missing or wrong API key: send ?token=<key> or a Bearer header")
+        params = websocket.query_params
+        try:
+            options = _live_options(params)
+        except ApiError as exc:
+            return await _refuse(websocket, exc.status, exc.code, exc.message, exc.field)
+        stats: LiveStats = websocket.app.state.live
+        if stats.sessions >= settings.max_live_sessions:
+            return await _refuse(websocket, 503, "busy", f"{settings.max_live_sessions} live sessions are already open")
         registry: ModelRegistry = websocket.app.state.registry
-        model_id = websocket.query_params.get("model", "synth-handshake")
+        model_id = params.get("model", "synth-handshake")
         try:
             bundle = await asyncio.to_thread(registry.load, model_id)
-        except (InputError, ModelNotReady) as exc:
-            await websocket.close(code=4404, reason=str(exc)[:120])
-            return
+            from pipeline.stages import check_bundle
+
+            check_bundle(bundle)
+        except UnknownModel as exc:
+            return await _refuse(websocket, 404, "not_found", str(exc), "model")
+        except ModelNotReady as exc:
+            return await _refuse(websocket, 409, "model_not_ready", str(exc), "model")
+        except InputError as exc:
+            return await _refuse(websocket, 422, "unsuitable_model", f"model: {exc.problem}", "model")
         await websocket.accept()
-        await serve_live(websocket, bundle, settings)
+        await serve_live(websocket, bundle, settings, options, stats)
+
+    def _live_options(params) -> LiveOptions:
+        limits = {"lag": (0, 120), "layers": (1, 30), "particles": (16, 4096), "warmup": (1, 300)}
+        values = {}
+        for name, (low, high) in limits.items():
+            if name in params:
+                values[name] = _form_int(params[name], name, 0, low, high)
+        return LiveOptions(**values)
 
     from .web import mount_web
 
@@ -429,9 +538,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-def write_openapi(path: str | Path) -> None:
-    """Write the served OpenAPI document as YAML (``make openapi``)."""
+def write_openapi(path: str | Path = "openapi.yaml") -> Path:
+    """Write the served OpenAPI document as YAML (``make openapi``); returns the path."""
     import yaml
 
-    spec = create_app(Settings(data_dir=Path("/nonexistent"))).openapi()
-    Path(path).write_text(yaml.safe_dump(json.loads(json.dumps(spec)), sort_keys=False, allow_unicode=True))
+    spec = create_app(Settings(data_dir=Path("unused-data-dir"))).openapi()
+    path = Path(path)
+    path.write_text(yaml.safe_dump(json.loads(json.dumps(spec)), sort_keys=False, allow_unicode=True, width=100))
+    return path

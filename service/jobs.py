@@ -1,9 +1,22 @@
 """Job lifecycle: a bounded pool of workers runs queued jobs through the streaming pipeline.
 
-States: ``queued`` → ``running`` → ``done`` | ``failed`` | ``cancelled``; jobs that a stopped
-server left unfinished become ``interrupted`` at the next start. A job's files live in
-``<data_dir>/jobs/<id>/`` (``input.*``, ``friend.mp4``, ``friend.webm``, ``poses.msgpack``,
-``summary.json``). A failing job records its error and never affects another job or the server.
+States: ``queued`` → ``running`` → ``done`` | ``failed`` | ``cancelled``. A job's files live in
+``<data_dir>/jobs/<id>/`` (``input.*``, then ``friend.mp4``, ``friend.webm``, ``poses.msgpack``,
+``summary.json``).
+
+- At most ``settings.concurrency`` jobs run at once; the others wait in order (at most
+  ``settings.max_queued``; beyond, :class:`QueueFull`).
+- Each running job's :func:`pipeline.stages.run_pipeline` runs on **its own event loop in its
+  own thread**: its set-up (probing the video, learning the background from frames across the
+  whole video, building the tracker) and its stages never hold up the service's loop, which
+  keeps answering health checks and feeding WebSockets. Records reach the service's loop
+  through a :class:`pipeline.posestream.PoseStream` bound to it.
+- A failing job records its error; it never affects another job or the server.
+- Cancelling (``DELETE``) stops the pipeline, waits for its stages to close, removes the
+  job's files and leaves the job ``cancelled``.
+- At start, after a stop or a crash: jobs left ``running`` become ``interrupted`` and their
+  partial files are removed; ``queued`` jobs (never started, input on disk) are queued again;
+  job folders without a job, and jobs whose folder is gone, are tidied.
 """
 
 from __future__ import annotations
@@ -11,30 +24,98 @@ from __future__ import annotations
 import asyncio
 import logging
 import shutil
+import threading
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable, Coroutine
 from pathlib import Path
 
 from pipeline.errors import InputError
 from pipeline.graph import StageError
 from pipeline.posestream import PoseStream, read_pose_stream
 
-from .registry import ModelRegistry
+from .registry import ModelNotReady, ModelRegistry, UnknownModel
 from .settings import Settings
 from .store import FINAL_JOB_STATES, JobRow, Store
 
 log = logging.getLogger("vfriend.jobs")
 
-#: Jobs waiting beyond this many are refused (the upload is answered 503) instead of queued.
-MAX_QUEUED = 100
+#: Seconds a stopping server waits for running jobs to wind down before it gives up on them.
+STOP_TIMEOUT_S = 10.0
+
+#: Progress is written to the database at most this often per job, seconds.
+PROGRESS_INTERVAL_S = 0.5
 
 
 class QueueFull(RuntimeError):
-    pass
+    """Too many jobs are waiting."""
+
+
+async def run_on_own_loop(make_coroutine: Callable[[], Coroutine], name: str):
+    """Await ``make_coroutine()`` run on a new event loop in a daemon thread.
+
+    Cancelling the awaiting task cancels the coroutine on its loop and waits until it has
+    finished (so its cleanup — closing files — is done when the cancellation arrives here).
+    """
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+    inner: dict = {}
+    started, cancel_asked = threading.Event(), threading.Event()
+
+    def deliver(outcome: tuple) -> None:
+        if done.done():
+            return
+        kind, value = outcome
+        if kind == "cancelled":
+            done.cancel()
+        elif kind == "error":
+            done.set_exception(value)
+        else:
+            done.set_result(value)
+
+    def target() -> None:
+        async def main():
+            inner["loop"], inner["task"] = asyncio.get_running_loop(), asyncio.current_task()
+            started.set()
+            if cancel_asked.is_set():
+                raise asyncio.CancelledError
+            return await make_coroutine()
+
+        try:
+            outcome = ("result", asyncio.run(main()))
+        except asyncio.CancelledError:
+            outcome = ("cancelled", None)
+        except BaseException as exc:  # noqa: BLE001 - handed to the awaiting task
+            outcome = ("error", exc)
+        try:
+            loop.call_soon_threadsafe(deliver, outcome)
+        except RuntimeError:
+            pass  # the service's loop is closed: the server stopped
+
+    threading.Thread(target=target, name=name, daemon=True).start()
+    try:
+        return await asyncio.shield(done)
+    except asyncio.CancelledError:
+        cancel_asked.set()
+        if started.is_set():
+            try:
+                inner["loop"].call_soon_threadsafe(inner["task"].cancel)
+            except RuntimeError:
+                pass  # its loop already finished
+        try:
+            await done
+        except BaseException:  # noqa: BLE001 - the outcome of a cancelled run does not matter
+            pass
+        raise
 
 
 class JobManager:
-    """Runs jobs, ``settings.concurrency`` at a time, and serves their live pose streams."""
+    """Runs jobs, ``settings.concurrency`` at a time, and serves their pose streams.
+
+    Attributes
+    ----------
+    frames_processed : frames finished by all jobs since the server started.
+    stage_fps : ``{stage: frames per second}`` of the job that reported last.
+    """
 
     def __init__(self, settings: Settings, store: Store, registry: ModelRegistry):
         self.settings, self.store, self.registry = settings, store, registry
@@ -42,39 +123,70 @@ class JobManager:
         self._workers: list[asyncio.Task] = []
         self._running: dict[str, asyncio.Task] = {}
         self._streams: dict[str, PoseStream] = {}
+        self._lock = threading.Lock()  # the figures below are updated from pipeline threads
+        self._stopping = False
         self.frames_processed = 0
         self.stage_fps: dict[str, float] = {}
 
     def job_dir(self, job_id: str) -> Path:
         return self.settings.jobs_dir / job_id
 
+    # --- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
         self.settings.jobs_dir.mkdir(parents=True, exist_ok=True)
-        for job_id in self.store.mark_unfinished_interrupted():
-            log.warning("job %s was unfinished when the server stopped: marked interrupted", job_id)
+        await asyncio.to_thread(self._recover)
+        for job_id in self.store.job_ids(states=("queued",)):
+            self._queue.put_nowait(job_id)
         self._workers = [asyncio.create_task(self._work(), name=f"job-worker-{i}") for i in range(self.settings.concurrency)]
 
+    def _recover(self) -> None:
+        """Make the data dir and the database agree after a stop or a crash (see the module docstring)."""
+        for job_id in self.store.mark_running_interrupted():
+            log.warning("job %s was running when the server stopped: marked interrupted", job_id)
+            shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
+        known = set(self.store.job_ids())
+        for folder in self.settings.jobs_dir.iterdir():
+            if folder.name not in known:
+                log.warning("removing %s: no job has this folder", folder)
+                if folder.is_dir():
+                    shutil.rmtree(folder, ignore_errors=True)
+                else:
+                    folder.unlink(missing_ok=True)
+        for job_id in self.store.job_ids(states=("queued",)):
+            if not any(self.job_dir(job_id).glob("input.*")):
+                self.store.set_job_state(job_id, "interrupted", error="the uploaded video was lost when the server stopped")
+
     async def stop(self) -> None:
-        for task in list(self._running.values()):
+        """Stop the workers; running jobs are stopped and become ``interrupted``, queued ones stay queued."""
+        self._stopping = True
+        running = list(self._running.values())
+        for task in running:
             task.cancel()
+        if running:
+            await asyncio.wait(running, timeout=STOP_TIMEOUT_S)
         for worker in self._workers:
             worker.cancel()
         await asyncio.gather(*self._workers, return_exceptions=True)
         self._workers = []
-        self.store.mark_unfinished_interrupted()
+        await asyncio.to_thread(self._recover)
 
     def submit(self, job_id: str) -> None:
-        if self._queue.qsize() >= MAX_QUEUED:
-            raise QueueFull(f"{MAX_QUEUED} jobs are already waiting; try again later")
+        """Queue a job (its row is ``queued`` and its input is in its folder)."""
+        if self._queue.qsize() >= self.settings.max_queued:
+            raise QueueFull(f"{self.settings.max_queued} jobs are already waiting; try again later")
         self._queue.put_nowait(job_id)
 
     @property
     def queued(self) -> int:
         return self._queue.qsize()
 
+    @property
+    def running(self) -> int:
+        return len(self._running)
+
     async def cancel(self, job_id: str) -> bool:
-        """Cancel a queued or running job; True if it was unfinished."""
-        if self.store.set_job_state(job_id, "cancelled", only_from=("queued",)):
+        """Cancel a queued or running job and wait until it has stopped; True if it was unfinished."""
+        if self.store.set_job_state(job_id, "cancelled", only_from=("queued",), error="cancelled by the client"):
             return True
         task = self._running.get(job_id)
         if task is None:
@@ -83,10 +195,16 @@ class JobManager:
         await asyncio.gather(task, return_exceptions=True)
         return True
 
-    async def delete(self, job_id: str) -> None:
-        await self.cancel(job_id)
-        self.store.delete_job(job_id)
+    async def delete(self, job_id: str) -> bool:
+        """Cancel an unfinished job (it stays, ``cancelled``, without files) or remove a finished one.
+
+        Returns True if the job was unfinished and is now cancelled, False if it was removed.
+        """
+        cancelled = await self.cancel(job_id)
         await asyncio.to_thread(shutil.rmtree, self.job_dir(job_id), True)
+        if not cancelled:
+            self.store.delete_job(job_id)
+        return cancelled
 
     # --- running ------------------------------------------------------------------------------
     async def _work(self) -> None:
@@ -101,54 +219,79 @@ class JobManager:
             finally:
                 self._running.pop(job_id, None)
 
+    def _progress(self, job_id: str) -> Callable[[int, dict], None]:
+        """The pipeline's progress callback for one job (called on the job's own thread)."""
+        last_write = 0.0
+
+        def progress(frames_done: int, stages: dict) -> None:
+            nonlocal last_write
+            with self._lock:
+                self.frames_processed += 1
+                self.stage_fps = {name: float(s.get("fps") or 0.0) for name, s in stages.items()}
+            now = time.monotonic()
+            if now - last_write >= PROGRESS_INTERVAL_S:
+                last_write = now
+                self.store.update_job(job_id, frames_done=frames_done, stages=stages)
+
+        return progress
+
     async def _run(self, job_id: str) -> None:
         from pipeline.stages import PipelineOptions, run_pipeline
 
         job = self.store.job(job_id)
         directory = self.job_dir(job_id)
-        stream = PoseStream()
+        stream = PoseStream(loop=asyncio.get_running_loop())
         self._streams[job_id] = stream
-        last_write = 0.0
-
-        def progress(frames_done: int, stages: dict) -> None:
-            nonlocal last_write
-            self.frames_processed += 1
-            self.stage_fps = {name: s.get("fps", 0.0) for name, s in stages.items()}
-            now = time.monotonic()
-            if now - last_write > 0.5:  # keep the database writes few
-                last_write = now
-                self.store.update_job(job_id, frames_done=frames_done, stages=stages)
-
         try:
             bundle = await asyncio.to_thread(self.registry.load, job.model_id)
             options = PipelineOptions(**job.options, process_width=self.settings.process_width)
             inputs = sorted(directory.glob("input.*"))
             if not inputs:
                 raise InputError("video", "the uploaded video is missing from the job's folder")
-            summary = await run_pipeline(inputs[0], bundle, directory, options, stream=stream, progress=progress)
+            progress = self._progress(job_id)
+            summary = await run_on_own_loop(
+                lambda: run_pipeline(inputs[0], bundle, directory, options, stream=stream, progress=progress),
+                name=f"vf-job-{job_id[:8]}",
+            )
         except asyncio.CancelledError:
-            stream.close({"state": "cancelled"})
-            self.store.set_job_state(job_id, "cancelled", only_from=("running",), error="cancelled by the client")
+            if self._stopping:  # left "running": the next start marks it interrupted and tidies its files
+                stream.close({"state": "interrupted", "error": "the server is stopping"})
+            else:
+                stream.close({"state": "cancelled", "error": "cancelled by the client"})
+                self.store.set_job_state(job_id, "cancelled", only_from=("running",), error="cancelled by the client")
             raise
-        except (InputError, StageError) as exc:
-            stream.close({"state": "failed", "error": str(exc)})
-            self.store.set_job_state(job_id, "failed", error=str(exc))
+        except (InputError, StageError, UnknownModel, ModelNotReady) as exc:
+            message = self._client_message(str(exc), directory)
+            stream.close({"state": "failed", "error": message})
+            self.store.set_job_state(job_id, "failed", only_from=("running",), error=message)
         except Exception as exc:  # noqa: BLE001 - one job's failure must not take down the server
             log.exception("job %s failed", job_id)
-            stream.close({"state": "failed", "error": f"{type(exc).__name__}: {exc}"})
-            self.store.set_job_state(job_id, "failed", error=f"internal error: {type(exc).__name__}: {exc}")
+            message = self._client_message(f"internal error: {type(exc).__name__}: {exc}", directory)
+            stream.close({"state": "failed", "error": message})
+            self.store.set_job_state(job_id, "failed", only_from=("running",), error=message)
         else:
+            self.store.set_job_state(job_id, "done", only_from=("running",), summary=summary,
+                                     stages=summary.get("stages", {}), frames_done=summary.get("frames", 0))
             stream.close({"state": "done", **summary})
-            self.store.set_job_state(job_id, "done", summary=summary, stages=summary.get("stages", {}), frames_done=summary.get("frames", 0))
         finally:
             self._streams.pop(job_id, None)
 
+    @staticmethod
+    def _client_message(message: str, directory: Path) -> str:
+        """An error message without the service's own paths (``input.mp4``, not ``/data/jobs/<id>/input.mp4``)."""
+        return message.replace(str(directory.resolve()) + "/", "").replace(str(directory) + "/", "")
+
     # --- streaming ----------------------------------------------------------------------------
     async def records(self, job_id: str, start: int = 0, poll_s: float = 0.2) -> AsyncIterator[dict]:
-        """Every pose record of a job from frame position ``start``, live while it runs, then its summary."""
+        """Every pose record of a job from frame position ``start`` — live while it runs — then one summary.
+
+        The summary is ``{"type": "summary", "state", ...}``: the run's summary for a done job,
+        ``{"state", "error"}`` otherwise.
+        """
         while True:
             job = self.store.job(job_id)
             if job is None:
+                yield {"type": "summary", "state": "deleted", "error": "the job was deleted"}
                 return
             stream = self._streams.get(job_id)
             if stream is not None:
@@ -159,15 +302,20 @@ class JobManager:
                 async for record in self._stored_records(job, start):
                     yield record
                 return
-            await asyncio.sleep(poll_s)  # queued: wait for it to start
+            await asyncio.sleep(poll_s)  # queued (or between the worker taking it and the stream opening)
 
     async def _stored_records(self, job: JobRow, start: int) -> AsyncIterator[dict]:
         path = self.job_dir(job.id) / "poses.msgpack"
-        frames, summary = ([], None)
+        frames, summary = [], None
         if path.exists():
-            frames, summary = await asyncio.to_thread(read_pose_stream, path)
+            try:
+                frames, summary = await asyncio.to_thread(read_pose_stream, path)
+            except InputError:
+                frames, summary = [], None
         for record in frames[start:]:
             yield record
-        if summary is None:
+        if summary is None or job.state != "done":
             summary = {"type": "summary", "state": job.state, "error": job.error}
+        else:
+            summary = {**summary, "type": "summary", "state": "done"}
         yield summary

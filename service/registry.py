@@ -1,15 +1,30 @@
-"""Model registry: built-in synthesised models, trained uploads, their files and their state.
+"""Model registry: built-in synthesised models, models trained from uploads, their files and state.
 
-Built-in models (one per action of :attr:`Settings.builtin_models`) are trained from the
-procedural synthesiser on first start, in the background, and cached under the data dir: a
-restart reuses them. Uploaded motion files are trained the same way as a background task.
+A model is a :class:`pipeline.models.bundle.ModelBundle` file ``<data_dir>/models/<id>.npz``
+and a row in the store (state ``training`` → ``ready`` | ``failed``). Trainings run one at a
+time on a background thread, in the order asked for, so they never starve the event loop and
+take at most one core from running jobs.
+
+**Built-in models** (``synth-handshake``, ``synth-push``, ``synth-pull``; see
+:attr:`Settings.builtin_models`) are trained from the procedural synthesiser on first start
+and cached: next to each file, ``<id>.json`` records the recipe it was built with (action,
+takes, seed, HMM states, bundle format version). At start a built-in whose file and recipe
+match is used as it is; otherwise it is (re)built in the background. ``/readyz`` answers 503
+until all are ready.
+
+Built-ins are trained as ``vfriend train`` trains: four synthesised takes (seed 0), the HMM
+state count chosen by BIC among 20, 25, …, 40 (about 2–3 s a model on 2 cores);
+``VFRIEND_BUILTIN_STATES`` fixes it instead.
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
+import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from pathlib import Path
 
 from pipeline.errors import InputError
@@ -24,125 +39,267 @@ BUILTIN_TAKES = 4
 
 
 class ModelNotReady(RuntimeError):
-    pass
+    """The model exists but is still training, or its training failed."""
+
+
+class UnknownModel(LookupError):
+    """No model with that id."""
+
+
+def builtin_id(action: str) -> str:
+    return f"synth-{action}"
+
+
+async def run_in_thread(function: Callable, *args, name: str = "vf-work"):
+    """Await ``function(*args)`` run on a new daemon thread.
+
+    Unlike :func:`asyncio.to_thread` it takes no slot of the loop's default executor (long
+    trainings would starve short blocking calls there) and a server that stops does not wait
+    for it: the work writes its result to a temporary file and renames it only when complete.
+    """
+    loop = asyncio.get_running_loop()
+    future = loop.create_future()
+
+    def deliver(setter, value) -> None:
+        if not future.done():
+            setter(value)
+
+    def target() -> None:
+        try:
+            result = function(*args)
+        except BaseException as exc:  # noqa: BLE001 - handed to the awaiting task
+            outcome = (future.set_exception, exc)
+        else:
+            outcome = (future.set_result, result)
+        try:
+            loop.call_soon_threadsafe(deliver, *outcome)
+        except RuntimeError:
+            pass  # the loop is closed: the server stopped
+
+    threading.Thread(target=target, name=name, daemon=True).start()
+    return await future
 
 
 class ModelRegistry:
+    """Trains, stores, loads (with a small cache) and deletes models.
+
+    Parameters
+    ----------
+    settings, store : the service's.
+    cache_size : loaded bundles kept in memory, least recently used dropped first.
+    """
+
     def __init__(self, settings: Settings, store: Store, cache_size: int = 8):
         self.settings, self.store = settings, store
         self._cache: OrderedDict[str, object] = OrderedDict()
+        self._cache_lock = threading.Lock()
         self._cache_size = cache_size
-        self._tasks: set[asyncio.Task] = set()
+        self._queue: asyncio.Queue[tuple] = asyncio.Queue()
+        self._worker: asyncio.Task | None = None
 
     def path(self, model_id: str) -> Path:
         return self.settings.models_dir / f"{model_id}.npz"
 
+    def _recipe_path(self, model_id: str) -> Path:
+        return self.settings.models_dir / f"{model_id}.json"
+
+    def builtin_recipe(self, action: str) -> dict:
+        """What a built-in model is built from; a cached file is reused only if its recipe is equal."""
+        from pipeline.models.bundle import VERSION
+
+        n_states = self.settings.builtin_states
+        return {"action": action, "takes": BUILTIN_TAKES, "seed": BUILTIN_SEED,
+                "n_states": "bic" if n_states is None else n_states, "bundle_version": VERSION}
+
+    # --- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
-        """Mark trainings a previous process left unfinished, and build missing built-in models."""
+        """Tidy what a previous process left, reuse cached built-ins, queue the missing ones."""
         self.settings.models_dir.mkdir(parents=True, exist_ok=True)
         self.store.mark_training_failed()
-        for action in self.settings.builtin_models:
-            model_id = f"synth-{action}"
+        builtins = {builtin_id(a): a for a in self.settings.builtin_models}
+        self._remove_orphan_files()
+        self._worker = asyncio.create_task(self._train_worker(), name="model-trainer")
+        for model_id, action in builtins.items():
+            recipe = self.builtin_recipe(action)
             row = self.store.model(model_id)
-            if row is not None and row.state == "ready" and self.path(model_id).exists():
+            cached = self._cached_recipe(model_id) == recipe and self.path(model_id).is_file()
+            if cached:
+                if row is None:
+                    self.store.add_model(model_id, f"{action} (synthesised)", action, f"synth:{action}", builtin=True, meta=recipe)
+                if row is None or row.state != "ready":
+                    self.store.update_model(model_id, state="ready", error=None, action=action,
+                                            meta={**recipe, **self._cached_meta(model_id)})
                 continue
             if row is not None:
                 self.store.delete_model(model_id)
-            self.store.add_model(model_id, f"{action} (synthesised)", action, f"synth:{action}", builtin=True,
-                                 meta={"takes": BUILTIN_TAKES, "seed": BUILTIN_SEED})
-            self._spawn(self._train(model_id, [f"synth:{action}"], action=action, takes=BUILTIN_TAKES, seed=BUILTIN_SEED))
+            self.store.add_model(model_id, f"{action} (synthesised)", action, f"synth:{action}", builtin=True, meta=recipe)
+            self._queue.put_nowait((model_id, f"synth:{action}", action, recipe["takes"], recipe["seed"],
+                                    self.settings.builtin_states, [], recipe))
 
     async def stop(self) -> None:
-        for task in list(self._tasks):
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._worker is not None:
+            self._worker.cancel()
+            await asyncio.gather(self._worker, return_exceptions=True)
+
+    def _remove_orphan_files(self) -> None:
+        """Model files with no row, and temporary files of trainings that never finished."""
+        known = {row.id for row in self.store.models()}
+        for path in self.settings.models_dir.iterdir():
+            model_id = path.name.split(".", 1)[0]
+            if ".partial" in path.name or (model_id not in known and path.suffix in (".npz", ".json")):
+                if model_id in {builtin_id(a) for a in self.settings.builtin_models} and ".partial" not in path.name:
+                    continue  # a cached built-in whose row is gone is reused by start()
+                path.unlink(missing_ok=True)
+        for row in self.store.models():
+            if row.state == "ready" and not self.path(row.id).is_file():
+                self.store.update_model(row.id, state="failed", error="the model file is missing from the data dir")
+
+    def _cached_recipe(self, model_id: str) -> dict | None:
+        try:
+            return json.loads(self._recipe_path(model_id).read_text()).get("recipe")
+        except (OSError, ValueError, AttributeError):
+            return None
+
+    def _cached_meta(self, model_id: str) -> dict:
+        try:
+            return json.loads(self._recipe_path(model_id).read_text()).get("meta") or {}
+        except (OSError, ValueError, AttributeError):
+            return {}
 
     @property
     def ready(self) -> bool:
         """True once every built-in model can be used."""
-        return all(
-            (row := self.store.model(f"synth-{a}")) is not None and row.state == "ready" for a in self.settings.builtin_models
-        )
+        return all(state == "ready" for state in self.builtin_states().values())
 
-    def _spawn(self, coroutine) -> None:
-        task = asyncio.create_task(coroutine)
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
+    def builtin_states(self) -> dict[str, str]:
+        """``{action: state}`` of the configured built-in models."""
+        states = {}
+        for action in self.settings.builtin_models:
+            row = self.store.model(builtin_id(action))
+            states[action] = row.state if row is not None else "missing"
+        return states
 
-    def create_from_synth(self, action: str, takes: int, seed: int) -> ModelRow:
+    @property
+    def waiting(self) -> int:
+        """Trainings waiting for the trainer (not counting the one it runs)."""
+        return self._queue.qsize()
+
+    # --- creating -----------------------------------------------------------------------------
+    def create_from_synth(self, action: str, takes: int, seed: int, n_states: int | None) -> ModelRow:
+        """A model trained on ``takes`` synthesised takes of ``action`` (``n_states`` None: by BIC)."""
         model_id = new_id()
-        row = self.store.add_model(model_id, f"{action} (synthesised, seed {seed})", action, f"synth:{action}",
-                                   meta={"takes": takes, "seed": seed})
-        self._spawn(self._train(model_id, [f"synth:{action}"], action=action, takes=takes, seed=seed))
+        states = "bic" if n_states is None else n_states
+        row = self.store.add_model(model_id, f"{action} (synthesised, {takes} takes, seed {seed})", action, f"synth:{action}",
+                                   meta={"takes": takes, "seed": seed, "n_states": states})
+        self._queue.put_nowait((model_id, f"synth:{action}", action, takes, seed, n_states, [], None))
         return row
 
-    def create_from_files(self, files: list[Path], name: str, action: str | None, seed: int) -> ModelRow:
+    def create_from_files(self, files: list[Path], client_names: list[str], name: str, action: str | None,
+                          seed: int, n_states: int | None) -> ModelRow:
+        """A model trained on uploaded motion files (saved under service-chosen names; removed after training)."""
         model_id = new_id()
-        row = self.store.add_model(model_id, name, action, "upload", meta={"seed": seed})
-        self._spawn(self._train(model_id, [str(f) for f in files], action=action, seed=seed, cleanup=files))
+        row = self.store.add_model(model_id, name, action, "upload",
+                                   meta={"seed": seed, "n_states": "bic" if n_states is None else n_states, "files": client_names})
+        self._queue.put_nowait((model_id, [str(f) for f in files], action, None, seed, n_states, list(zip(files, client_names)), None))
         return row
 
-    async def _train(self, model_id: str, sources: list[str], action: str | None, seed: int,
-                     takes: int | None = None, cleanup: list[Path] | None = None) -> None:
+    # --- training -----------------------------------------------------------------------------
+    async def _train_worker(self) -> None:
+        while True:
+            model_id, sources, action, takes, seed, n_states, uploads, recipe = await self._queue.get()
+            try:
+                if self.store.model(model_id) is None:
+                    continue  # deleted while it waited
+                await self._train(model_id, sources, action, takes, seed, n_states, uploads, recipe)
+            finally:
+                for path, _ in uploads:
+                    path.unlink(missing_ok=True)
+
+    async def _train(self, model_id, sources, action, takes, seed, n_states, uploads, recipe) -> None:
         try:
-            meta = await asyncio.to_thread(self._train_blocking, model_id, sources, action, seed, takes)
-        except asyncio.CancelledError:
-            self.store.update_model(model_id, state="failed", error="training was cancelled")
-            raise
+            meta = await run_in_thread(self._train_blocking, model_id, sources, action, takes, seed, n_states, uploads,
+                                       name=f"vf-train-{model_id[:8]}")
         except InputError as exc:
-            self.store.update_model(model_id, state="failed", error=str(exc))
+            self.store.update_model(model_id, state="failed", error=_client_message(exc, uploads))
         except Exception as exc:  # noqa: BLE001 - a bad upload must not take down the server
             log.exception("training model %s failed", model_id)
             self.store.update_model(model_id, state="failed", error=f"internal error: {type(exc).__name__}: {exc}")
         else:
             row = self.store.model(model_id)
-            if row is not None:
-                self.store.update_model(model_id, state="ready", action=meta.get("action"), meta={**row.meta, **meta})
-        finally:
-            for path in cleanup or []:
-                path.unlink(missing_ok=True)
+            if row is None:  # deleted during training
+                self.path(model_id).unlink(missing_ok=True)
+                return
+            meta = {**row.meta, **meta}
+            if recipe is not None:
+                self._recipe_path(model_id).write_text(json.dumps({"recipe": recipe, "meta": meta}, indent=2) + "\n")
+            self.store.update_model(model_id, state="ready", action=meta.get("action"), meta=meta, error=None)
+            log.info("model %s is ready (%s)", model_id, meta.get("action"))
 
-    def _train_blocking(self, model_id: str, sources: list[str], action: str | None, seed: int, takes: int | None) -> dict:
+    def _train_blocking(self, model_id, sources, action, takes, seed, n_states, uploads) -> dict:
         from pipeline.mocap.sources import load_interactions_from
-        from pipeline.mocap.synth import synthesize
         from pipeline.models.bundle import train_model
 
-        if takes is not None and sources[0].startswith("synth:"):
-            interactions = synthesize(sources[0].split(":", 1)[1], takes=takes, seed=seed)
+        if isinstance(sources, str):  # "synth:ACTION"
+            from pipeline.mocap.synth import synthesize
+
+            interactions = synthesize(sources.split(":", 1)[1], takes=takes, seed=seed)
+            source = f"{sources} takes={takes} seed={seed}"
         else:
             interactions = load_interactions_from(sources, action=action)
+            source = "upload: " + ", ".join(name for _, name in uploads)
         if not interactions:
-            raise InputError("file", "no interactions found in the uploaded motion data")
+            raise InputError("file", "no two-person interactions found in the uploaded motion data")
+        if action is not None:
+            interactions = [i for i in interactions if i.label == action] or interactions
         labels = sorted({i.label for i in interactions})
         if len(labels) > 1:
             raise InputError("action", f"the data holds several actions ({', '.join(labels)}): choose one with 'action'")
-        bundle = train_model(interactions, seed=seed)
+        bundle = train_model(interactions, n_states=n_states, seed=seed, source=source)
         path = self.path(model_id)
-        tmp = path.with_suffix(".partial.npz")
-        bundle.save(tmp)
-        tmp.replace(path)
-        return {"action": labels[0], "frames": int(sum(i.frames for i in interactions)), "takes": len(interactions),
-                "joints": list(interactions[0].joints)}
+        partial = path.with_name(f"{model_id}.partial.npz")
+        bundle.save(partial)
+        partial.replace(path)
+        return {"action": bundle.action, "frames": int(sum(i.frames for i in interactions)), "takes": len(interactions),
+                "n_states": bundle.n_states, "joints": len(bundle.joints), "fps": bundle.fps,
+                "train_seconds": bundle.info.get("train_seconds")}
 
+    # --- using --------------------------------------------------------------------------------
     def load(self, model_id: str):
-        """The model bundle, loaded once and cached. Raises :class:`ModelNotReady` or :class:`InputError`."""
-        from pipeline.models.bundle import ModelBundle
+        """The model bundle, loaded once and cached (blocking: call it off the event loop).
 
+        Raises :class:`UnknownModel` or :class:`ModelNotReady`.
+        """
         row = self.store.model(model_id)
         if row is None:
-            raise InputError("model", f"unknown model '{model_id}'")
+            raise UnknownModel(f"no model '{model_id}'")
         if row.state != "ready":
             raise ModelNotReady(f"model '{model_id}' is {row.state}" + (f": {row.error}" if row.error else ""))
-        if model_id in self._cache:
-            self._cache.move_to_end(model_id)
-            return self._cache[model_id]
+        with self._cache_lock:
+            if model_id in self._cache:
+                self._cache.move_to_end(model_id)
+                return self._cache[model_id]
+        from pipeline.models.bundle import ModelBundle
+
         bundle = ModelBundle.load(self.path(model_id))
-        self._cache[model_id] = bundle
-        while len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
+        with self._cache_lock:
+            self._cache[model_id] = bundle
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
         return bundle
 
     async def delete(self, model_id: str) -> None:
-        self._cache.pop(model_id, None)
+        with self._cache_lock:
+            self._cache.pop(model_id, None)
         self.store.delete_model(model_id)
         self.path(model_id).unlink(missing_ok=True)
+        self._recipe_path(model_id).unlink(missing_ok=True)
+
+
+def _client_message(exc: InputError, uploads: list[tuple[Path, str]]) -> str:
+    """The error in the client's terms: its file names in place of the service's paths."""
+    source = exc.source
+    for path, client_name in uploads:
+        if source == str(path) or source.endswith(path.name):
+            source = client_name
+    where = source if exc.line is None else f"{source}, line {exc.line}"
+    return f"{where}: {exc.problem}"

@@ -6,32 +6,66 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+#: Actions of the synthesiser whose models are built on first start unless configured otherwise.
+BUILTIN_ACTIONS = ("handshake", "push", "pull")
 
-def _env_int(name: str, default: int) -> int:
-    value = os.environ.get(name)
-    if value is None or value == "":
+
+class SettingsError(ValueError):
+    """A ``VFRIEND_*`` variable holds a value the service cannot use."""
+
+
+def _env_number(name: str, default: float, minimum: float, cast=int):
+    value = os.environ.get(name, "").strip()
+    if value == "":
         return default
     try:
-        return int(value)
+        number = cast(value)
     except ValueError:
-        raise SystemExit(f"environment variable {name} must be an integer, got {value!r}") from None
+        kind = "an integer" if cast is int else "a number"
+        raise SettingsError(f"environment variable {name} must be {kind}, got {value!r}") from None
+    if number < minimum:
+        raise SettingsError(f"environment variable {name} must be at least {minimum}, got {value!r}")
+    return number
 
 
-@dataclass
+def _env_actions(name: str, default: tuple[str, ...]) -> tuple[str, ...]:
+    value = os.environ.get(name)
+    if value is None:
+        return default
+    actions = tuple(a.strip() for a in value.split(",") if a.strip())
+    unknown = [a for a in actions if a not in BUILTIN_ACTIONS]
+    if unknown:
+        raise SettingsError(f"environment variable {name}: unknown action(s) {unknown}; expected a comma-separated "
+                            f"subset of {', '.join(BUILTIN_ACTIONS)} (or empty for none)")
+    return actions
+
+
+@dataclass(frozen=True)
 class Settings:
-    """Everything the service is configured with.
+    """Everything the service is configured with (each from a ``VFRIEND_*`` variable, see :meth:`from_env`).
 
     Attributes
     ----------
-    data_dir : where the database (``vfriend.db``), models, uploads and job outputs live.
-    max_upload_bytes : the largest video upload accepted (``VFRIEND_MAX_UPLOAD_MB``, default 200 MB).
+    data_dir : the database (``vfriend.db``), models, uploads and job outputs (``VFRIEND_DATA_DIR``).
+    max_upload_bytes : the largest upload accepted, video or motion file (``VFRIEND_MAX_UPLOAD_MB``,
+        a number of megabytes, default 200). A larger request is answered 413 as soon as it is
+        seen to be larger, without reading the rest.
     max_duration_s : the longest video accepted, seconds (``VFRIEND_MAX_DURATION_S``, default 600).
-    max_width, max_height : the largest frame accepted, pixels (``VFRIEND_MAX_WIDTH``/``_HEIGHT``, default 1920×1080).
-    concurrency : how many jobs run at once (``VFRIEND_CONCURRENCY``, default 1); further jobs queue.
-    api_key : if set (``VFRIEND_API_KEY``), every endpoint but ``/healthz`` needs ``Authorization: Bearer <key>``.
-    builtin_models : actions whose synthesised models are built on first start and cached.
-    process_width : frames are tracked and composited at this width (aspect kept), default 320.
-    live_max_pending : live-mode frames waiting beyond this many are dropped (and counted).
+    max_width, max_height : the largest frame accepted, pixels (``VFRIEND_MAX_WIDTH`` / ``_HEIGHT``,
+        default 1920 × 1080).
+    concurrency : jobs run at once (``VFRIEND_CONCURRENCY``, default 1); further jobs queue.
+    max_queued : jobs allowed to wait (``VFRIEND_MAX_QUEUED``, default 100); beyond, uploads get 503.
+    api_key : if set (``VFRIEND_API_KEY``), every endpoint but ``/healthz`` needs
+        ``Authorization: Bearer <key>`` (WebSockets may send ``?token=<key>``).
+    builtin_models : actions whose synthesised models are built on first start and cached
+        (``VFRIEND_BUILTIN_MODELS``, comma-separated, default ``handshake,push,pull``; empty: none).
+    builtin_states : HMM states of the built-in models (``VFRIEND_BUILTIN_STATES``); default
+        None: chosen by BIC among 20, 25, …, 40 as :func:`pipeline.models.bundle.train_model` does.
+    process_width : frames are tracked and composited at this width, aspect kept
+        (``VFRIEND_PROCESS_WIDTH``, default 320).
+    live_max_pending : live-mode frames waiting beyond this many are dropped, oldest first, and
+        counted (``VFRIEND_LIVE_MAX_PENDING``, default 2).
+    max_live_sessions : live connections served at once (``VFRIEND_MAX_LIVE``, default 4); beyond, 503.
     sample_dirs : folders whose videos the viewer offers as samples (the data dir's ``samples/`` always).
     """
 
@@ -41,24 +75,35 @@ class Settings:
     max_width: int = 1920
     max_height: int = 1080
     concurrency: int = 1
+    max_queued: int = 100
     api_key: str | None = None
-    builtin_models: tuple[str, ...] = ("handshake", "push", "pull")
+    builtin_models: tuple[str, ...] = BUILTIN_ACTIONS
+    builtin_states: int | None = None
     process_width: int = 320
     live_max_pending: int = 2
-    sample_dirs: tuple[Path, ...] = ()
-    extra: dict = field(default_factory=dict)
+    max_live_sessions: int = 4
+    sample_dirs: tuple[Path, ...] = field(default=())
 
     @classmethod
     def from_env(cls, data_dir: str | Path | None = None) -> "Settings":
+        """Settings from the environment; ``data_dir`` (e.g. ``--data-dir``) overrides ``VFRIEND_DATA_DIR``.
+
+        Raises :class:`SettingsError` naming the variable when one is malformed.
+        """
         return cls(
-            data_dir=Path(data_dir or os.environ.get("VFRIEND_DATA_DIR", "vfriend-data")),
-            max_upload_bytes=_env_int("VFRIEND_MAX_UPLOAD_MB", 200) * 1024 * 1024,
-            max_duration_s=float(_env_int("VFRIEND_MAX_DURATION_S", 600)),
-            max_width=_env_int("VFRIEND_MAX_WIDTH", 1920),
-            max_height=_env_int("VFRIEND_MAX_HEIGHT", 1080),
-            concurrency=max(1, _env_int("VFRIEND_CONCURRENCY", 1)),
+            data_dir=Path(data_dir or os.environ.get("VFRIEND_DATA_DIR") or "vfriend-data"),
+            max_upload_bytes=int(_env_number("VFRIEND_MAX_UPLOAD_MB", 200.0, 0.001, float) * 1024 * 1024),
+            max_duration_s=_env_number("VFRIEND_MAX_DURATION_S", 600.0, 0.001, float),
+            max_width=_env_number("VFRIEND_MAX_WIDTH", 1920, 16),
+            max_height=_env_number("VFRIEND_MAX_HEIGHT", 1080, 16),
+            concurrency=_env_number("VFRIEND_CONCURRENCY", 1, 1),
+            max_queued=_env_number("VFRIEND_MAX_QUEUED", 100, 0),
             api_key=os.environ.get("VFRIEND_API_KEY") or None,
-            process_width=_env_int("VFRIEND_PROCESS_WIDTH", 320),
+            builtin_models=_env_actions("VFRIEND_BUILTIN_MODELS", BUILTIN_ACTIONS),
+            builtin_states=_env_number("VFRIEND_BUILTIN_STATES", None, 2),
+            process_width=_env_number("VFRIEND_PROCESS_WIDTH", 320, 16),
+            live_max_pending=_env_number("VFRIEND_LIVE_MAX_PENDING", 2, 1),
+            max_live_sessions=_env_number("VFRIEND_MAX_LIVE", 4, 0),
         )
 
     @property

@@ -167,13 +167,20 @@ class Store:
         with self._connect() as db:
             db.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
 
-    def mark_unfinished_interrupted(self) -> list[str]:
-        """After a restart: jobs left queued or running by the previous process become ``interrupted``."""
+    def job_ids(self, states: tuple[str, ...] | None = None) -> list[str]:
+        """Ids of all jobs (or of those in ``states``), oldest first."""
+        where = f"WHERE state IN ({', '.join('?' for _ in states)})" if states else ""
         with self._connect() as db:
-            ids = [r[0] for r in db.execute("SELECT id FROM jobs WHERE state IN ('queued', 'running')").fetchall()]
+            rows = db.execute(f"SELECT id FROM jobs {where} ORDER BY created_at, id", list(states or ())).fetchall()
+        return [r[0] for r in rows]
+
+    def mark_running_interrupted(self) -> list[str]:
+        """After a stop: jobs the previous process left ``running`` become ``interrupted``; returns their ids."""
+        with self._connect() as db:
+            ids = [r[0] for r in db.execute("SELECT id FROM jobs WHERE state = 'running'").fetchall()]
             db.execute(
-                "UPDATE jobs SET state = 'interrupted', finished_at = ?, error = 'the server stopped while this job was unfinished' "
-                "WHERE state IN ('queued', 'running')",
+                "UPDATE jobs SET state = 'interrupted', finished_at = ?, "
+                "error = 'the server stopped while this job was running' WHERE state = 'running'",
                 (time.time(),),
             )
         return ids
@@ -208,10 +215,12 @@ class Store:
         with self._connect() as db:
             db.execute("DELETE FROM models WHERE id = ?", (model_id,))
 
-    def mark_training_failed(self) -> None:
-        """After a restart: models whose training the previous process did not finish."""
+    def mark_training_failed(self) -> list[str]:
+        """After a restart: models whose training the previous process did not finish become ``failed``."""
         with self._connect() as db:
+            ids = [r[0] for r in db.execute("SELECT id FROM models WHERE state = 'training'").fetchall()]
             db.execute("UPDATE models SET state = 'failed', error = 'the server stopped during training' WHERE state = 'training'")
+        return ids
 
 
 def _loads(text: str | None) -> Any:

@@ -1,50 +1,187 @@
-"""Uploads: streamed to disk under a size limit, and videos checked by decoding them."""
+"""Uploads: a request-size limit, uploads copied to disk in chunks, and videos checked by decoding them.
+
+- :class:`BodyLimit` (ASGI middleware) answers 413 to any request whose body is larger than
+  the limit — at once when ``Content-Length`` declares it, or as soon as a chunked body
+  passes it — so an oversize upload is never stored.
+- :func:`save_upload` copies an uploaded file to a path the service chose (never the
+  client's file name) in chunks, off the event loop.
+- :func:`check_video` opens and decodes an uploaded video and raises :class:`VideoRejected`
+  with the HTTP status, an error code and a message naming the problem.
+"""
 
 from __future__ import annotations
 
 import asyncio
+import json
+from dataclasses import dataclass
 from pathlib import Path
 
 from fastapi import UploadFile
 
 from pipeline.errors import InputError
-from pipeline.vision.video import VideoInfo, count_frames, probe
+from pipeline.vision.video import COUNT_SLACK_FRAMES, COUNT_TOLERANCE, VideoInfo, count_frames, probe
 
 from .settings import Settings
 
 CHUNK_BYTES = 1024 * 1024
 
+#: Room for the multipart framing and the small form fields next to the file, bytes.
+FORM_OVERHEAD_BYTES = 64 * 1024
+
+#: An oversize body declared by ``Content-Length`` is read and discarded up to this many bytes
+#: before the 413 goes out, so that an ordinary HTTP client (which sends its whole body before
+#: reading the answer) sees the 413 instead of a reset connection; beyond it the connection is
+#: closed after the answer.
+DRAIN_LIMIT_BYTES = 64 * 1024 * 1024
+
+#: Container signatures of the video formats the service accepts: (offset, bytes, name).
+VIDEO_SIGNATURES = (
+    (4, b"ftyp", "MP4/QuickTime"),
+    (0, b"\x1a\x45\xdf\xa3", "Matroska/WebM"),
+    (0, b"RIFF", "AVI"),
+)
+
 
 class UploadTooLarge(ValueError):
-    pass
+    """The request body passed the upload limit."""
 
 
-async def save_upload(upload: UploadFile, target: Path, max_bytes: int) -> int:
-    """Copy an upload to ``target`` in chunks, stopping (and removing the file) past ``max_bytes``."""
+def error_body(code: str, message: str, field: str | None = None) -> dict:
+    """The service's error body ``{"error": {"code", "message", "field"?}}``."""
+    detail = {"code": code, "message": message}
+    if field is not None:
+        detail["field"] = field
+    return {"error": detail}
+
+
+class BodyLimit:
+    """ASGI middleware: 413 for request bodies over ``max_bytes``.
+
+    Parameters
+    ----------
+    app : the ASGI app it wraps.
+    max_bytes : the largest request body let through, bytes.
+    """
+
+    def __init__(self, app, max_bytes: int):
+        self.app, self.max_bytes = app, int(max_bytes)
+
+    def _message(self) -> str:
+        return f"the upload is larger than the limit of {self.max_bytes / 2**20:g} MB"
+
+    async def _answer_413(self, send) -> None:
+        body = json.dumps(error_body("too_large", self._message())).encode()
+        await send({"type": "http.response.start", "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        declared = dict(scope.get("headers") or []).get(b"content-length")
+        if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
+            drained, more = 0, True
+            while more and drained < min(int(declared), DRAIN_LIMIT_BYTES):
+                message = await receive()
+                if message["type"] != "http.request":
+                    return
+                drained += len(message.get("body", b""))
+                more = message.get("more_body", False)
+            return await self._answer_413(send)
+
+        received = 0
+        exceeded = False
+        started = False
+
+        async def counting_receive():
+            nonlocal received, exceeded
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_bytes:
+                    exceeded = True
+                    raise UploadTooLarge(self._message())
+            return message
+
+        async def guarded_send(message):
+            nonlocal started
+            if exceeded:  # the app failed on the cut body: answer 413 in its place
+                if message["type"] == "http.response.start" and not started:
+                    started = True
+                    await self._answer_413(send)
+                return
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, counting_receive, guarded_send)
+        except UploadTooLarge:
+            if not started:
+                await self._answer_413(send)
+
+
+async def save_upload(upload: UploadFile, target: Path) -> int:
+    """Copy an uploaded file to ``target`` in chunks (the writes run off the event loop); returns bytes written."""
     written = 0
     with open(target, "wb") as out:
         while chunk := await upload.read(CHUNK_BYTES):
             written += len(chunk)
-            if written > max_bytes:
-                out.close()
-                target.unlink(missing_ok=True)
-                raise UploadTooLarge(f"the upload is larger than the limit of {max_bytes // (1024 * 1024)} MB")
             await asyncio.to_thread(out.write, chunk)
     return written
 
 
-def check_video(path: Path, settings: Settings) -> VideoInfo:
-    """Probe and decode the uploaded video; raise :class:`InputError` naming what is wrong.
+@dataclass
+class VideoRejected(Exception):
+    """An uploaded video the service will not run: ``status`` (415 or 422), ``code``, ``message``."""
 
-    Checks the container, the frame size and duration against the service's limits, and that
-    the frames actually decode (a truncated file is caught here, before a job is made).
+    status: int
+    code: str
+    message: str
+
+
+def container_of(path: Path) -> str | None:
+    """The accepted container the file's first bytes announce, or None."""
+    with open(path, "rb") as f:
+        head = f.read(16)
+    for offset, signature, name in VIDEO_SIGNATURES:
+        if head[offset : offset + len(signature)] == signature:
+            return name
+    return None
+
+
+def check_video(path: Path, settings: Settings) -> VideoInfo:
+    """Check an uploaded video by decoding it; the frame count returned is the decoded one.
+
+    Raises :class:`VideoRejected`:
+
+    - 415 ``unsupported_video``: an empty file, or not an MP4/QuickTime, Matroska/WebM or AVI
+      file (e.g. a text file renamed ``.mp4``);
+    - 422 ``invalid_video``: an accepted container that does not open or decode as its header
+      says (truncated, corrupt, no frames);
+    - 422 ``video_too_large`` / ``video_too_long``: frame size or duration over the limits.
     """
-    info = probe(path, max_side=max(settings.max_width, settings.max_height))
-    if info.width > settings.max_width or info.height > settings.max_height:
-        raise InputError(path, f"frame size {info.width}x{info.height} exceeds the limit of {settings.max_width}x{settings.max_height}")
-    if info.duration_s > settings.max_duration_s:
-        raise InputError(path, f"duration {info.duration_s:.1f} s exceeds the limit of {settings.max_duration_s:.0f} s")
-    decoded = count_frames(path, max_side=max(settings.max_width, settings.max_height))
-    if decoded < max(1, int(0.9 * info.frames) - 2):
-        raise InputError(path, f"only {decoded} of the {info.frames} frames the header declares decode: the file is truncated or corrupt")
+    if path.stat().st_size == 0:
+        raise VideoRejected(415, "unsupported_video", "video: the file is empty (0 bytes), expected a video")
+    container = container_of(path)
+    if container is None:
+        raise VideoRejected(415, "unsupported_video", "video: not a video file (expected MP4/QuickTime, "
+                                                      "Matroska/WebM or AVI; its first bytes match none)")
+    try:
+        info = probe(path)
+        if info.width > settings.max_width or info.height > settings.max_height:
+            raise VideoRejected(422, "video_too_large", f"video: frame size {info.width}x{info.height} exceeds the "
+                                                        f"limit of {settings.max_width}x{settings.max_height}")
+        if info.duration_s > settings.max_duration_s:
+            raise VideoRejected(422, "video_too_long", f"video: duration {info.duration_s:.1f} s exceeds the limit "
+                                                       f"of {settings.max_duration_s:g} s")
+        decoded = count_frames(path)
+    except InputError as exc:
+        raise VideoRejected(422, "invalid_video", f"video: {container} file: {exc.problem}") from None
+    # The pipeline reads strictly: a file it would stop on is refused now, with the same tolerance.
+    if abs(decoded - info.frames) > max(COUNT_SLACK_FRAMES, COUNT_TOLERANCE * info.frames):
+        raise VideoRejected(422, "invalid_video", f"video: {decoded} frames decode but the header declares "
+                                                  f"{info.frames}: the file is truncated or corrupt")
+    if decoded / info.fps > settings.max_duration_s:
+        raise VideoRejected(422, "video_too_long", f"video: duration {decoded / info.fps:.1f} s exceeds the limit "
+                                                   f"of {settings.max_duration_s:g} s")
     return VideoInfo(frames=decoded, fps=info.fps, width=info.width, height=info.height, duration_s=decoded / info.fps)

@@ -3,19 +3,36 @@
 from __future__ import annotations
 
 import dataclasses
+import shutil
+import sys
+import tempfile
 from pathlib import Path
+
+#: Seconds uvicorn waits for open connections (e.g. WebSocket watchers) when stopping.
+GRACEFUL_SHUTDOWN_S = 5
 
 
 def serve(args) -> int:
     import uvicorn
 
     from service.app import create_app
-    from service.settings import Settings
+    from service.settings import Settings, SettingsError
 
-    settings = Settings.from_env(args.data_dir)
+    try:
+        settings = Settings.from_env(args.data_dir)
+    except SettingsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.concurrency is not None:
         settings = dataclasses.replace(settings, concurrency=args.concurrency)
     if args.samples:
         settings = dataclasses.replace(settings, sample_dirs=tuple(Path(d) for d in args.samples))
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
+    # Uploads larger than 1 MB are spooled to temporary files while the request is parsed:
+    # keep those in the data dir (a volume in Docker) rather than a small /tmp, and start clean.
+    spool = settings.data_dir / "tmp"
+    shutil.rmtree(spool, ignore_errors=True)
+    spool.mkdir(parents=True, exist_ok=True)
+    tempfile.tempdir = str(spool)
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info",
+                timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S)
     return 0
