@@ -71,13 +71,13 @@ class TrackResult:
     confidence: float
 
 
-def survival_beta(cost: np.ndarray, survival_rate: float, n_grid: int = 32, n_passes: int = 2) -> float:
+def survival_beta(cost: np.ndarray, survival_rate: float, n_grid: int = 16, n_passes: int = 3) -> float:
     """The annealing exponent β for which weights ``exp(-β cost)`` keep ``survival_rate`` of the particles.
 
     The survival rate is the effective sample size ``(Σw)² / Σw²`` over the number of
     particles; it falls monotonically from 1 at β = 0. ``n_passes`` rounds each evaluate
     ``n_grid`` values of log β at once and keep the bracketing interval (a vectorised
-    bisection; two rounds of 32 fix β to about 1.5 %).
+    bisection; three rounds of 16 fix β to about 0.4 %).
 
     ``cost``: ``(P,)``. Returns β ≥ 0 (0 when all costs are equal).
     """
@@ -254,7 +254,13 @@ class AnnealedParticleFilter:
     def poses(self, root: np.ndarray, heading: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
         """World poses ``(P, 14, 3)`` of particles: root ``(P, 2)``, heading ``(P,)``, coefficients ``(P, K)``."""
         local = np.asarray(self.pca.inverse_transform(coefficients)).reshape(-1, skeleton.N_JOINTS, 3)
-        return features.from_body_frame(local, root, heading)
+        # features.from_body_frame written out for speed: rotate about +y, then shift.
+        c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+        world = np.empty_like(local)
+        world[..., 0] = c * local[..., 0] + s * local[..., 2] + root[:, 0, None]
+        world[..., 1] = local[..., 1]
+        world[..., 2] = c * local[..., 2] - s * local[..., 0] + root[:, 1, None]
+        return world
 
     # -- the filter --------------------------------------------------------------------------
 
@@ -299,8 +305,8 @@ class AnnealedParticleFilter:
 
     def _state_noise(self, states: np.ndarray, scale: float) -> np.ndarray:
         """Noise ``(P, K)`` with covariance ``scale² × covars_[state]`` for each particle."""
-        z = self._rng.standard_normal((len(states), self.n_components))
-        return scale * np.einsum("pij,pj->pi", self._chol[states], z)
+        z = self._rng.standard_normal((len(states), 1, self.n_components))
+        return scale * (self._chol[states] * z).sum(axis=2)
 
     def _predict(self) -> None:
         """Resample by the last weights and move every particle one frame with the dynamics."""

@@ -390,12 +390,11 @@ def _pixel_index(x: np.ndarray, y: np.ndarray, shape: tuple[int, int], overwrite
     rows, cols = shape
     if not overwrite:
         x, y = x + 0.0, y + 0.0
-    x += 1.5
-    np.clip(x, 0.0, cols - 1.0, out=x)
-    np.floor(x, out=x)
-    y += 1.5
-    np.clip(y, 0.0, rows - 1.0, out=y)
-    np.floor(y, out=y)
+    for coordinate, size in ((x, cols), (y, rows)):
+        coordinate += 1.5
+        np.maximum(coordinate, 0.0, out=coordinate)
+        np.minimum(coordinate, size - 1.0, out=coordinate)
+        np.floor(coordinate, out=coordinate)
     y *= cols
     y += x
     if out is None:
@@ -468,7 +467,7 @@ class Likelihood:
         # offset by pose so one flat boolean array holds every pose's marks; cells off the
         # silhouette share id n_cells, the last column of each row, which is not counted.
         stride = obs.n_cells + 1
-        cells = np.take(obs.cell_id.ravel(), pixels, out=pixels)
+        cells = np.take(obs.cell_id.ravel(), pixels, out=self._array("cells", (n, body.n_interior), np.intp))
         cells += (np.arange(n) * stride)[:, None]
         hit = np.zeros(n * stride, dtype=bool)
         hit[cells] = True

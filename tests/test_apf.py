@@ -1,0 +1,175 @@
+"""The annealed particle filter on silhouettes rendered from known synthetic motion."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from pipeline import skeleton
+from pipeline.errors import InputError
+from pipeline.models import features
+from pipeline.models.hmm import GaussianHMM
+from pipeline.models.pca import PCA
+from pipeline.vision.apf import AnnealedParticleFilter, TrackResult, survival_beta, systematic_resample
+from pipeline.vision.camera import Camera
+from pipeline.vision.render import project_silhouette
+
+STATURE = 1.75
+FPS = 30.0
+
+
+def walk_in_place(n_frames: int, phase: float = 0.0, period: float = 1.0) -> np.ndarray:
+    """Body-frame poses ``(T, 14, 3)`` of walking on the spot: legs and arms swing in antiphase, knees bend."""
+    rest = skeleton.rest_pose(STATURE)
+    angle = 2 * np.pi * np.arange(n_frames) / (FPS * period) + phase
+    poses = np.repeat(rest[None], n_frames, axis=0)
+    zero = np.zeros(n_frames)
+
+    def limb(root, lengths, angles, side_offset=0.0):
+        """Two bones hanging from ``root`` swung forward (+x) by ``angles`` (radians from straight down)."""
+        joints, point = [], np.repeat(root[None], n_frames, axis=0)
+        for length, a in zip(lengths, angles):
+            point = point + np.stack([length * np.sin(a), -length * np.cos(a), zero + side_offset], axis=-1)
+            joints.append(point)
+            side_offset = 0.0
+        return joints
+
+    i = skeleton.INDEX
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        hip, shoulder = rest[i[f"{side}_hip"]], rest[i[f"{side}_shoulder"]]
+        swing = 0.45 * sign * np.sin(angle)
+        knee_bend = 0.55 * np.clip(np.cos(angle + (0.0 if sign > 0 else np.pi)), 0.0, None)
+        legs = (np.linalg.norm(rest[i[f"{side}_knee"]] - hip), np.linalg.norm(rest[i[f"{side}_ankle"]] - rest[i[f"{side}_knee"]]))
+        poses[:, i[f"{side}_knee"]], poses[:, i[f"{side}_ankle"]] = limb(hip, legs, (swing, swing - knee_bend))
+        arms = (np.linalg.norm(rest[i[f"{side}_elbow"]] - shoulder), np.linalg.norm(rest[i[f"{side}_wrist"]] - rest[i[f"{side}_elbow"]]))
+        arm_swing = -0.35 * sign * np.sin(angle)
+        out = rest[i[f"{side}_elbow"], 2] - shoulder[2]
+        poses[:, i[f"{side}_elbow"]], poses[:, i[f"{side}_wrist"]] = limb(shoulder, arms, (arm_swing, arm_swing + 0.4), out)
+    lowest = np.minimum(poses[:, i["left_ankle"], 1], poses[:, i["right_ankle"], 1])
+    poses[..., 1] += (skeleton.ANKLE_HEIGHT * STATURE - lowest)[:, None]
+    return poses
+
+
+@pytest.fixture(scope="module")
+def models():
+    """PCA and a 12-state HMM trained on eight seconds of walking on the spot.
+
+    99 % of the energy (3 components): at 95 % (2 components) the knees are not represented
+    and the model cannot fit the silhouettes to the accuracy this test asks for.
+    """
+    train = walk_in_place(240).reshape(240, -1)
+    pca = PCA(0.99).fit(train)
+    hmm = GaussianHMM(n_states=12, init="kmeans", random_state=0, n_iter=20).fit(pca.transform(train))
+    return pca, hmm
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return Camera.default(320, 240)
+
+
+def render(local: np.ndarray, root, heading: float, camera: Camera):
+    """World poses ``(T, 14, 3)`` of body-frame ``local`` at ``root``/``heading``, and their silhouettes."""
+    world = features.from_body_frame(local, np.asarray(root, float), heading)
+    return world, [project_silhouette(p, camera, STATURE) for p in world]
+
+
+def per_frame_error(results: list[TrackResult], truth: np.ndarray) -> np.ndarray:
+    """Mean per-joint position error of each frame, millimetres."""
+    return np.linalg.norm(np.array([r.pose for r in results]) - truth, axis=-1).mean(axis=-1) * 1000
+
+
+def test_survival_beta_keeps_the_requested_fraction():
+    cost = np.random.default_rng(1).gamma(2.0, 0.05, 256)
+    for rate in (0.2, 0.5, 0.8):
+        beta = survival_beta(cost, rate)
+        w = np.exp(-beta * cost)
+        assert w.sum() ** 2 / (w * w).sum() / len(cost) == pytest.approx(rate, abs=0.01)
+    assert survival_beta(np.full(10, 0.3), 0.5) == 0.0
+
+
+def test_systematic_resampling_follows_the_weights():
+    weights = np.array([0.5, 0.3, 0.2, 0.0])
+    counts = np.bincount(systematic_resample(np.repeat(weights / 250, 250), np.random.default_rng(0)) // 250, minlength=4)
+    np.testing.assert_allclose(counts, weights * 1000, atol=1)
+
+
+def test_tracks_a_walk_on_the_spot(models, camera):
+    pca, hmm = models
+    truth, silhouettes = render(walk_in_place(45, phase=1.3), (0.3, -0.2), 0.6, camera)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, random_state=0)  # the paper's 10 x 256
+    results = tracker.track(silhouettes)
+    error = per_frame_error(results, truth)
+    assert error.mean() < 80.0, error.round()
+    assert np.median(error) < 70.0
+    headings = np.array([r.heading for r in results])
+    assert np.abs(np.angle(np.exp(1j * (headings - 0.6)))).mean() < 0.2
+    assert all(r.confidence > 0.7 for r in results)
+    assert all(r.pose.shape == (14, 3) and r.coefficients.shape == (pca.n_components_,) for r in results)
+    assert all(0 <= r.state < hmm.n_states for r in results)
+
+
+def test_a_small_filter_tracks_too(models, camera):
+    pca, hmm = models
+    truth, silhouettes = render(walk_in_place(15, phase=0.4), (-0.4, 0.3), 0.9, camera)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=6, n_particles=128, random_state=1)
+    error = per_frame_error(tracker.track(silhouettes), truth)
+    assert error.mean() < 100.0, error.round()
+
+
+def test_empty_frames_give_nan_and_tracking_resumes(models, camera):
+    pca, hmm = models
+    truth, silhouettes = render(walk_in_place(14), (0.0, 0.0), 0.6, camera)
+    blank = np.zeros_like(silhouettes[0])
+    silhouettes[5] = silhouettes[6] = blank
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=6, n_particles=128, random_state=2)
+    results = tracker.track([blank] + silhouettes)
+    for r in (results[0], results[6], results[7]):
+        assert r.confidence == 0.0 and r.state == -1
+        assert np.isnan(r.pose).all() and np.isnan(r.root).all() and np.isnan(r.heading)
+    error = per_frame_error(results[1:], truth)
+    assert np.all(error[[0, 1, 2, 3, 4, 7, 8, 9, 10, 11, 12, 13]] < 150.0), error.round()
+
+
+def test_recovers_after_the_person_jumps(models, camera):
+    pca, hmm = models
+    local = walk_in_place(20)
+    first, before = render(local[:8], (-0.7, 0.0), 0.6, camera)
+    second, after = render(local[8:], (0.7, 0.0), 0.6, camera)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=6, n_particles=128, random_state=3)
+    results = tracker.track(before + after)
+    roots = np.array([r.root for r in results])
+    assert np.linalg.norm(roots[7] - [-0.7, 0.0]) < 0.2
+    confidence = np.array([r.confidence for r in results])
+    assert confidence[8] < tracker.recover_below  # lost at the jump ...
+    recovered = 8 + tracker.recover_after + 1
+    assert np.all(np.linalg.norm(roots[recovered:] - [0.7, 0.0], axis=1) < 0.3), roots.round(2)
+    assert np.all(confidence[recovered:] > 0.7)  # ... and found again
+
+
+def test_reset_reproduces_the_track(models, camera):
+    pca, hmm = models
+    _, silhouettes = render(walk_in_place(4), (0.0, 0.0), 0.6, camera)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=3, n_particles=64, random_state=5)
+    first = tracker.track(silhouettes)
+    tracker.reset()
+    second = tracker.track(silhouettes)
+    np.testing.assert_array_equal(np.array([r.pose for r in first]), np.array([r.pose for r in second]))
+
+
+def test_diagonal_covariances_and_bad_models(models, camera):
+    pca, hmm = models
+    diagonal = SimpleNamespace(startprob_=hmm.startprob_, transmat_=hmm.transmat_, means_=hmm.means_,
+                               covars_=np.diagonal(hmm.covars_, axis1=1, axis2=2).copy())
+    _, silhouettes = render(walk_in_place(2), (0.0, 0.0), 0.6, camera)
+    result = AnnealedParticleFilter(pca, diagonal, camera, STATURE, n_layers=2, n_particles=32, random_state=0).step(silhouettes[0])
+    assert np.isfinite(result.pose).all()
+
+    wrong_k = SimpleNamespace(**{**vars(diagonal), "means_": np.zeros((hmm.n_states, pca.n_components_ + 1))})
+    with pytest.raises(InputError, match="hmm.means_"):
+        AnnealedParticleFilter(pca, wrong_k, camera, STATURE)
+    wrong_d = SimpleNamespace(mean_=np.zeros(30), components_=np.zeros((pca.n_components_, 30)))
+    with pytest.raises(InputError, match="pca"):
+        AnnealedParticleFilter(wrong_d, hmm, camera, STATURE)
+    with pytest.raises(InputError, match="survival_rate"):
+        AnnealedParticleFilter(pca, hmm, camera, STATURE, survival_rate=1.5)

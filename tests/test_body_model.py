@@ -1,0 +1,143 @@
+"""The cone body model's sample points and its silhouette likelihood."""
+
+import numpy as np
+import pytest
+
+from pipeline import skeleton
+from pipeline.errors import InputError
+from pipeline.models import features
+from pipeline.vision import body_model as bm
+from pipeline.vision.camera import Camera
+from pipeline.vision.render import project_silhouette
+
+STATURE = 1.75
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return Camera.default(320, 240)
+
+
+def _walking_pose(root=(0.2, -0.1), heading=0.6):
+    """A rest pose with the left leg forward and the right arm forward (body frame), placed in the world."""
+    local = skeleton.rest_pose(STATURE)
+    for joint, dx in (("left_knee", 0.12), ("left_ankle", 0.22), ("right_elbow", 0.10), ("right_wrist", 0.25)):
+        local[skeleton.INDEX[joint], 0] += dx
+    return features.from_body_frame(local, np.asarray(root, float), heading)
+
+
+@pytest.fixture(scope="module")
+def scene(camera):
+    pose = _walking_pose()
+    return pose, bm.Observation.from_silhouette(project_silhouette(pose, camera, STATURE), camera)
+
+
+def test_vectorised_cost_equals_the_per_cone_reference(scene):
+    pose, obs = scene
+    body = bm.ConeBodyModel(STATURE)
+    rng = np.random.default_rng(0)
+    poses = pose[None] + rng.normal(0.0, 0.08, (40, 14, 3))
+    poses[0] = pose
+    poses[1] = pose + np.array([5.0, 0.0, 0.0])  # far outside the image
+    terms = bm.Likelihood(body).terms(poses, obs)
+    reference = np.array([bm.cost_reference(p, obs, body) for p in poses])
+    np.testing.assert_allclose(terms.total, reference, atol=1e-6)
+    assert bm.cost(poses, obs, body) == pytest.approx(terms.total, abs=1e-12)
+    assert len(np.unique(np.round(reference, 6))) > 30  # the poses really differ
+
+
+def test_the_true_pose_costs_least(scene):
+    pose, obs = scene
+    body = bm.ConeBodyModel(STATURE)
+    local, root, heading = features.to_body_frame(pose)
+    ray = root - obs.camera.position[[0, 2]]
+    ray /= np.linalg.norm(ray)
+    across = np.array([-ray[1], ray[0]])
+    arm_up = local.copy()
+    arm_up[skeleton.INDEX["left_wrist"]] = arm_up[skeleton.INDEX["left_elbow"]] + [0.0, 0.25, 0.0]
+    legs_together = local.copy()
+    for joint in ("left_knee", "left_ankle"):
+        legs_together[skeleton.INDEX[joint], 0] = 0.0
+    candidates = {
+        "truth": pose,
+        "10 cm across the view": features.from_body_frame(local, root + 0.1 * across, heading),
+        "20 cm nearer": features.from_body_frame(local, root - 0.2 * ray, heading),
+        "20 cm farther": features.from_body_frame(local, root + 0.2 * ray, heading),
+        "turned 45 degrees": features.from_body_frame(local, root, heading + np.pi / 4),
+        "forearm raised": features.from_body_frame(arm_up, root, heading),
+        "legs together": features.from_body_frame(legs_together, root, heading),
+    }
+    costs = dict(zip(candidates, bm.cost(np.array(list(candidates.values())), obs, body)))
+    assert min(costs, key=costs.get) == "truth", costs
+
+
+def test_terms_of_a_good_and_a_misplaced_model(scene):
+    pose, obs = scene
+    body = bm.ConeBodyModel(STATURE)
+    beside = pose + np.array([1.0, 0.0, 0.0])  # next to the person, still in view
+    terms = bm.Likelihood(body).terms(np.stack([pose, beside]), obs)
+    assert terms.inside[0] < 0.02 and terms.coverage[0] > 0.85 and terms.extent[0] < 0.1
+    assert terms.inside[1] > 0.9 and terms.coverage[1] == 0.0 and terms.extent[1] > 0.5
+    assert np.all((terms.total >= 0) & (terms.total <= 1))
+
+
+def test_model_extent_matches_the_rendered_silhouette(scene, camera):
+    pose, _ = scene
+    for width in (160, 320):
+        obs = bm.Observation.from_silhouette(project_silhouette(pose, camera, STATURE), camera, working_width=width)
+        extent = bm.ConeBodyModel(STATURE).extents(pose[None], obs.camera)[0]
+        np.testing.assert_allclose(extent, obs.extent, atol=1.0 * width / 160)
+
+
+def test_sample_points_lie_inside_their_cone(camera):
+    # A vertical shank seen straight on: interior points within the cone's width, outline at it.
+    pose = skeleton.rest_pose(STATURE, root=(0.0, 0.0))
+    body = bm.ConeBodyModel(STATURE, outline_segments=("left_shank",))
+    interior, outline = body.sample_points(pose[None], camera)
+    start, axis, normal, half_width = body.cones(pose[None], camera)
+    k = [s.name for s in skeleton.SEGMENTS].index("left_shank")
+    per_cone = body.n_along * body.n_across
+    points = interior[0, k * per_cone:(k + 1) * per_cone]
+    offset = points - start[0, k]
+    along = offset @ axis[0, k] / (axis[0, k] @ axis[0, k])
+    across = np.abs(offset @ normal[0, k])
+    width = half_width[0, k, 0] + along * (half_width[0, k, 1] - half_width[0, k, 0])
+    assert np.all((along > 0) & (along < 1)) and np.all(across < width)
+    offset = outline[0] - start[0, k]
+    along = offset @ axis[0, k] / (axis[0, k] @ axis[0, k])
+    width = half_width[0, k, 0] + along * (half_width[0, k, 1] - half_width[0, k, 0])
+    np.testing.assert_allclose(np.abs(offset @ normal[0, k]), width)
+    assert interior.shape == (1, body.n_interior, 2) and outline.shape == (1, body.n_outline, 2)
+
+
+def test_empty_silhouette_gives_the_worst_cost(camera):
+    obs = bm.Observation.from_silhouette(np.zeros((240, 320), bool), camera)
+    assert obs.empty and obs.bbox is None
+    pose = skeleton.rest_pose(STATURE)
+    body = bm.ConeBodyModel(STATURE)
+    assert bm.cost(pose[None], obs, body) == pytest.approx([1.0])
+    assert bm.cost_reference(pose, obs, body) == pytest.approx(1.0)
+
+
+def test_observation_geometry(scene, camera):
+    pose, obs = scene
+    assert obs.camera.width == 160 and obs.camera.height == 120
+    foot = camera.back_project_floor(obs.bottom_centre)
+    ankles = pose[[skeleton.INDEX["left_ankle"], skeleton.INDEX["right_ankle"]]]
+    assert np.linalg.norm(foot[[0, 2]] - ankles[:, [0, 2]].mean(axis=0)) < 0.3
+    assert foot[1] == pytest.approx(0.0)
+    # The working camera sees a world point where the full camera does, scaled.
+    full, _ = camera.project(pose)
+    work, _ = obs.camera.project(pose)
+    np.testing.assert_allclose(work, (full + 0.5) * 0.5 - 0.5, atol=1e-9)
+
+
+def test_bad_inputs_are_reported(camera):
+    with pytest.raises(InputError, match="silhouette"):
+        bm.Observation.from_silhouette(np.zeros((120, 160), bool), camera)
+    with pytest.raises(InputError, match="stature"):
+        bm.ConeBodyModel(-1.0)
+    with pytest.raises(InputError, match="weights"):
+        bm.ConeBodyModel(STATURE, weights=(1.0, 1.0))
+    with pytest.raises(InputError, match="outline_segments"):
+        bm.ConeBodyModel(STATURE, outline_segments=("tail",))
