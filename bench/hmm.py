@@ -20,18 +20,25 @@ Run: ``.venv/bin/python bench/hmm.py``
 from __future__ import annotations
 
 import json
+import os
 import time
 import warnings
 
-import numpy as np
-from hmmlearn import hmm as hmmlearn_hmm
+# Single-threaded BLAS for both: on a shared machine, threaded BLAS on these small matrices
+# mostly waits for other processes (a (30, 6000) @ (6000, 30) product took 6 ms threaded,
+# 0.4 ms on one thread). Set the variable yourself to override.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
-from pipeline.models.hmm import GaussianHMM, floor_covariances
+import numpy as np  # noqa: E402
+from hmmlearn import hmm as hmmlearn_hmm  # noqa: E402
+
+from pipeline.models.hmm import GaussianHMM, floor_covariances  # noqa: E402
 
 N_STATES = 30
 N_DIMS = 10
 N_ITER = 10
-REPEATS = 2
+REPEATS = 3
 SEED = 0
 #: (total frames, number of equal-length sequences)
 CASES = ((600, 1), (6000, 1), (6000, 10))
@@ -120,6 +127,7 @@ def main() -> None:
         "init": "ours random init copied into hmmlearn", "hmmlearn_priors": "neutral (covars_prior=0)", "covariance_floor": COVARIANCE_FLOOR,
         "hmmlearn_floor": "ours (eigenvalue clip) applied after its M-step",
         "timing": "best of repeats, seconds per EM iteration",
+        "blas_threads": os.environ["OPENBLAS_NUM_THREADS"],
     }
     print(json.dumps({"cases": cases, "parameters": parameters}))
 

@@ -7,6 +7,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import multivariate_normal
 
 from pipeline.errors import InputError
+from pipeline.models import hmm as hmm_module
 from pipeline.models.hmm import GaussianHMM, floor_covariances, forward_backward, select_n_states
 
 hmmlearn_hmm = pytest.importorskip("hmmlearn.hmm", reason="hmmlearn is the dev-only reference implementation")
@@ -116,6 +117,16 @@ def test_refit_on_samples_recovers_the_means():
     assert np.mean(model.predict(X) == cols[states]) > 0.97
 
 
+def test_m_step_without_the_product_cache_is_the_same(monkeypatch):
+    X = random_walk(n=300)
+    cached = GaussianHMM(n_states=4, n_iter=5, random_state=0).fit(X)
+    monkeypatch.setattr(hmm_module, "_PRODUCTS_LIMIT", 0)
+    monkeypatch.setattr(hmm_module, "_CHUNK", 64)
+    chunked = GaussianHMM(n_states=4, n_iter=5, random_state=0).fit(X)
+    assert chunked.covars_ == pytest.approx(cached.covars_, rel=1e-10)
+    assert chunked.means_ == pytest.approx(cached.means_, rel=1e-10)
+
+
 def test_log_emission_matches_scipy():
     for covariance_type in ("full", "diag"):
         model = known_model(covariance_type)
@@ -138,6 +149,9 @@ def test_sequences_are_independent():
         total += part_loglik
         start += n
     assert loglik == pytest.approx(total, rel=1e-12)
+    singles = [1] * 7  # no transitions at all: each frame scores under the initial distribution
+    mixture = np.log(np.exp(model.log_emission(X[:7])) @ model.startprob_)
+    assert model.score(X[:7], singles) == pytest.approx(mixture.sum(), rel=1e-12)
 
 
 def test_underflowing_scaled_recursion_falls_back_to_the_log_domain():

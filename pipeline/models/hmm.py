@@ -69,6 +69,10 @@ _LOG_2PI = np.log(2.0 * np.pi)
 _EMPTY_STATE = 1e-10
 #: k-means initialisation keeps the best of this many k-means++ runs.
 _KMEANS_RUNS = 10
+#: Cache the per-frame outer products for the M-step up to this many numbers (64 MB) ...
+_PRODUCTS_LIMIT = 1 << 23
+#: ... beyond it, form the weighted second moments this many frames at a time.
+_CHUNK = 2048
 
 
 def _key(prefix: str, name: str) -> str:
@@ -129,12 +133,17 @@ def log_gaussian_full(X: np.ndarray, means: np.ndarray, covars: np.ndarray) -> n
     except np.linalg.LinAlgError:
         raise InputError("covars_", "a state covariance is not positive definite (raise covariance_floor)") from None
     # With covars = L L^T, y = (x - mu) L^{-T} has |y|^2 = the Mahalanobis distance. Stacking
-    # the S whitening matrices side by side whitens every frame for every state in one product.
+    # the S whitening matrices side by side, with a row of -mu L^{-T} matched by a column of
+    # ones on the frames, whitens every frame for every state in one matrix product.
     whiten = np.linalg.inv(chol).transpose(0, 2, 1)
     centre = means.mean(axis=0)  # shifting both sides keeps the difference well conditioned
-    stacked = whiten.transpose(1, 0, 2).reshape(n_dims, n_states * n_dims)
-    y = ((X - centre) @ stacked).reshape(len(X), n_states, n_dims)
-    y -= np.einsum("sd,sde->se", means - centre, whiten)
+    stacked = np.empty((n_dims + 1, n_states * n_dims))
+    stacked[:n_dims] = whiten.transpose(1, 0, 2).reshape(n_dims, n_states * n_dims)
+    stacked[n_dims] = -np.einsum("sd,sde->se", means - centre, whiten).reshape(-1)
+    frames = np.empty((len(X), n_dims + 1))
+    np.subtract(X, centre, out=frames[:, :n_dims])
+    frames[:, n_dims] = 1.0
+    y = (frames @ stacked).reshape(len(X), n_states, n_dims)
     mahalanobis = np.einsum("nsd,nsd->ns", y, y)
     log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
     return -0.5 * (n_dims * _LOG_2PI + log_det + mahalanobis)
@@ -181,6 +190,62 @@ class _Packing:
         self.sequence = sequence[self.order]
         #: packed rows that have a successor frame in their sequence; successors are rows count[0]:
         self.has_next = (time + 1 < lengths[sequence])[self.order]
+        #: first time step at which only one sequence is still running (n_steps if never)
+        self.single_from = int(np.argmax(self.count == 1)) if self.count[-1] == 1 else self.n_steps
+
+
+def _scaled_forward(b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray, pack: _Packing):
+    """Normalised forward variables ``(N, S)`` and their normalisers ``(N,)`` (packed rows)."""
+    count, offset, n_steps, single = pack.count, pack.offset, pack.n_steps, pack.single_from
+    alpha = np.empty_like(b)
+    scale = np.empty((len(b), 1))
+    ones = np.ones((b.shape[1], 1))
+    np.multiply(b[: count[0]], startprob, out=alpha[: count[0]])
+    np.matmul(alpha[: count[0]], ones, out=scale[: count[0]])
+    alpha[: count[0]] /= scale[: count[0]]
+    for t in range(1, min(single + 1, n_steps)):  # several sequences: one (k, S) @ (S, S) a step
+        lo, hi, prev = offset[t], offset[t] + count[t], offset[t - 1]
+        cur, s = alpha[lo:hi], scale[lo:hi]
+        np.matmul(alpha[prev : prev + count[t]], transmat, out=cur)
+        cur *= b[lo:hi]
+        np.matmul(cur, ones, out=s)
+        cur /= s
+    if single < n_steps:  # one sequence left: consecutive rows, 1-D arithmetic is cheapest
+        rows, b_rows, scales = list(alpha[offset[single] :]), list(b[offset[single] :]), scale[offset[single] :, 0]
+        ones = ones[:, 0]
+        for i in range(1, len(rows)):
+            cur = rows[i]
+            np.matmul(rows[i - 1], transmat, out=cur)
+            cur *= b_rows[i]
+            s = cur @ ones
+            scales[i] = s
+            cur /= s
+    return alpha, scale[:, 0]
+
+
+def _scaled_backward(g: np.ndarray, transmat: np.ndarray, pack: _Packing) -> np.ndarray:
+    """Backward variables scaled like the forward ones (packed rows).
+
+    ``g`` enters as ``b / scale`` and leaves as the backward message ``b * beta / scale`` on
+    every row that has a predecessor (rows ``count[0]:``).
+    """
+    count, offset, n_steps, single = pack.count, pack.offset, pack.n_steps, pack.single_from
+    beta = np.empty_like(g)
+    beta[offset[-1] :] = 1.0
+    transmat_t = np.ascontiguousarray(transmat.T)
+    if single < n_steps:  # the stretch where one sequence runs alone
+        beta_rows, g_rows = list(beta[offset[single] :]), list(g[offset[single] :])
+        for i in range(len(beta_rows) - 2, -1, -1):
+            message = g_rows[i + 1]
+            message *= beta_rows[i + 1]
+            np.matmul(message, transmat_t, out=beta_rows[i])
+    for t in range(min(single, n_steps - 1) - 1, -1, -1):
+        lo, k, nxt, k_next = offset[t], count[t], offset[t + 1], count[t + 1]
+        message = g[nxt : nxt + k_next]
+        message *= beta[nxt : nxt + k_next]
+        np.matmul(message, transmat_t, out=beta[lo : lo + k_next])
+        beta[lo + k_next : lo + k] = 1.0  # sequences whose last frame is t
+    return beta
 
 
 def forward_backward(log_b: np.ndarray, lengths: np.ndarray, startprob: np.ndarray, transmat: np.ndarray):
@@ -191,39 +256,13 @@ def forward_backward(log_b: np.ndarray, lengths: np.ndarray, startprob: np.ndarr
     expected number of ``i -> j`` transitions summed over all frames and sequences.
     """
     pack = _Packing(lengths)
-    count, offset = pack.count, pack.offset
+    count = pack.count
     frame_max = log_b.max(axis=1)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         b = np.exp(log_b[pack.order] - frame_max[pack.order, None])
-        alpha = np.empty_like(b)
-        scale = np.empty(len(b))
-
-        first = alpha[: count[0]]
-        np.multiply(b[: count[0]], startprob, out=first)
-        scale[: count[0]] = first.sum(axis=1)
-        first /= scale[: count[0], None]
-        for t in range(1, pack.n_steps):
-            lo, k, prev = offset[t], count[t], offset[t - 1]
-            cur = alpha[lo : lo + k]
-            np.matmul(alpha[prev : prev + k], transmat, out=cur)
-            cur *= b[lo : lo + k]
-            s = cur.sum(axis=1)
-            scale[lo : lo + k] = s
-            cur /= s[:, None]
-
-        # beta is scaled by the same normalisers; g = b * beta / scale is the backward message.
+        alpha, scale = _scaled_forward(b, startprob, transmat, pack)
         b /= scale[:, None]
-        beta = np.empty_like(b)
-        last = offset[-1]
-        beta[last:] = 1.0
-        transmat_t = np.ascontiguousarray(transmat.T)
-        for t in range(pack.n_steps - 2, -1, -1):
-            lo, k, nxt, k_next = offset[t], count[t], offset[t + 1], count[t + 1]
-            g = b[nxt : nxt + k_next]
-            g *= beta[nxt : nxt + k_next]
-            np.matmul(g, transmat_t, out=beta[lo : lo + k_next])
-            beta[lo + k_next : lo + k] = 1.0  # sequences whose last frame is t
-        # b now holds g for every row that has a predecessor (rows count[0]:).
+        beta = _scaled_backward(b, transmat, pack)  # b now holds the backward messages
 
         posteriors = alpha * beta
         bad = ~(np.isfinite(scale) & (scale > 0))
@@ -291,6 +330,40 @@ def viterbi(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray) -> t
 
 
 # -- the model -------------------------------------------------------------------------------
+
+
+class _Moments:
+    """Per-frame products of the data, computed once per fit, for the M-step's weighted sums.
+
+    Frames are taken relative to the data mean (``centre``) so that the second moments minus
+    the squared means lose no precision to a large offset.
+    """
+
+    def __init__(self, X: np.ndarray, covariance_type: str):
+        self.centre = X.mean(axis=0)
+        self.X = X - self.centre
+        n_frames, n_dims = X.shape
+        self.full = covariance_type == "full"
+        if not self.full:
+            self.products = self.X**2
+        elif n_frames * n_dims * n_dims <= _PRODUCTS_LIMIT:
+            self.products = (self.X[:, :, None] * self.X[:, None, :]).reshape(n_frames, n_dims * n_dims)
+        else:
+            self.products = None  # computed chunk by chunk instead
+
+    def weighted(self, weights: np.ndarray):
+        """``weights (N, S)`` → ``(sum_t w x_t (S, D), sum_t w x_t x_t^T (S, D, D) or sum_t w x_t^2 (S, D))``."""
+        X, n_dims = self.X, self.X.shape[1]
+        sums = weights.T @ X
+        if not self.full:
+            return sums, weights.T @ self.products
+        if self.products is not None:
+            return sums, (weights.T @ self.products).reshape(-1, n_dims, n_dims)
+        second = np.zeros((weights.shape[1] * n_dims, n_dims))
+        for lo in range(0, len(X), _CHUNK):
+            x, w = X[lo : lo + _CHUNK], weights[lo : lo + _CHUNK]
+            second += (w[:, :, None] * x[:, None, :]).reshape(len(x), -1).T @ x
+        return sums, second.reshape(-1, n_dims, n_dims)
 
 
 class GaussianHMM:
@@ -366,12 +439,13 @@ class GaussianHMM:
         self.converged_ = False
         self.n_iter_ = 0
         starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        moments = _Moments(X, self.covariance_type)
         for _ in range(self.n_iter):
             logliks, posteriors, xi_sum = forward_backward(
                 self._log_emission(X), lengths, self.startprob_, self.transmat_
             )
             self.loglik_history_.append(float(logliks.sum()))
-            self._m_step(X, posteriors, xi_sum, posteriors[starts].sum(axis=0))
+            self._m_step(moments, posteriors, xi_sum, posteriors[starts].sum(axis=0))
             self.n_iter_ += 1
             history = self.loglik_history_
             if len(history) >= 2 and history[-1] - history[-2] < self.tol:
@@ -402,7 +476,7 @@ class GaussianHMM:
         else:
             self.covars_ = self._floor(np.repeat(np.diag(data_cov)[None], n_states, axis=0))
 
-    def _m_step(self, X, posteriors, xi_sum, start_counts) -> None:
+    def _m_step(self, moments: "_Moments", posteriors, xi_sum, start_counts) -> None:
         self.startprob_ = _normalize(start_counts)
         rows = xi_sum.sum(axis=1)
         visited = rows > 0
@@ -412,16 +486,14 @@ class GaussianHMM:
 
         occupancy = posteriors.sum(axis=0)
         live = occupancy > _EMPTY_STATE
-        weights = posteriors[:, live]
-        means = (weights.T @ X) / occupancy[live, None]
-        diff = X[None, :, :] - means[:, None, :]  # (S_live, N, D)
-        weighted = diff * weights.T[:, :, None]
+        sums, second = moments.weighted(posteriors[:, live])
+        means = sums / occupancy[live, None]  # relative to the data mean
         if self.covariance_type == "full":
-            scatter = weighted.transpose(0, 2, 1) @ diff
-            covars = scatter / occupancy[live, None, None]
+            covars = second / occupancy[live, None, None] - means[:, :, None] * means[:, None, :]
             covars = 0.5 * (covars + covars.transpose(0, 2, 1))
         else:
-            covars = np.einsum("snd,snd->sd", weighted, diff) / occupancy[live, None]
+            covars = np.maximum(second / occupancy[live, None] - means**2, 0.0)
+        means += moments.centre
         new_means, new_covars = self.means_.copy(), self.covars_.copy()
         new_means[live] = means
         new_covars[live] = self._floor(covars)
