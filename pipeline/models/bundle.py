@@ -1,0 +1,595 @@
+"""The model bundle: everything learnt for one action, trained, saved and used in one place.
+
+Training follows the paper's steps (§4.1), for ONE action:
+
+1. **PCA of person A** — A's body-frame pose (:func:`pipeline.models.features.to_body_frame`,
+   flattened to ``3J``), keeping 95% of the eigen-energy → ``pca_a``.
+2. **Single-person HMM** on those coefficients — the tracker's model of dynamics → ``hmm``.
+   Its state count is chosen by BIC over 20, 25, ..., 40 (:func:`select_n_states`) unless given.
+3. **PCA of the two-person data** — both people in A's body frame. The dual HMM needs one
+   observation vector for A and a separate one for B, so the two-person vector ``[A, B]`` is
+   reduced block by block: A's block by ``pca_a`` (the same data as step 1, so the same
+   directions), B's block (B via :func:`pipeline.models.features.relative_to` A, flattened)
+   by its own PCA → ``pca_b``. Each block keeps 95% of its energy, so the pair keeps at least
+   95% of the two-person energy; one PCA over the concatenated vector would mix A and B in
+   every component and leave no A-only observation for the dual HMM to be driven by.
+4. **Dual HMM** on (A coefficients, B coefficients) → ``dual``: Baum–Welch on A from a random
+   start, B's Gaussians from B's frames under A's state posteriors.
+5. **Trellis** over the training frames → generation: D4 compares the input's A features
+   (A's PCA coefficients, plus their frame-to-frame velocity when ``a_velocity``) with the
+   A frame paired with each candidate; the candidates' B frames are B in A's body frame.
+
+Generation places the friend back in the world with A's root and heading per frame, so the
+friend stands, turns and walks with the real person exactly as the training partner did.
+
+The bundle file is one ``.npz`` loaded with ``allow_pickle=False``: the models' arrays (their
+``to_arrays``), the training frames, and a JSON metadata string ``meta.json`` (format name,
+version, joints, fps, action, state count, components kept, creation time, source, training
+parameters, A's stature and B's placement relative to A).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+import zipfile
+from dataclasses import asdict, dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import lfilter
+from scipy.spatial import cKDTree
+
+from .. import skeleton
+from ..errors import InputError
+from ..motion import Interaction
+from . import features
+from .dual_hmm import DualHMM
+from .hmm import GaussianHMM, select_n_states
+from .online import OnlineTrellis
+from .pca import PCA
+from .trellis import METHODS, TrellisGenerator
+
+FORMAT = "vfriend-model-bundle"
+VERSION = 1
+#: The paper's range of state counts ("between 20 and 40, chosen experimentally").
+STATE_CANDIDATES = tuple(range(20, 41, 5))
+
+
+@dataclass(frozen=True)
+class TrainingParameters:
+    """How a bundle was trained (stored in its metadata).
+
+    energy : eigen-energy kept by both PCAs.
+    covariance_type : ``"full"`` or ``"diag"`` Gaussians of the HMMs.
+    n_iter : Baum–Welch iterations of the HMMs.
+    a_velocity : add the frame-to-frame change of A's PCA coefficients to the trellis's A
+        features (D4), so that reaching out and withdrawing through the same pose differ.
+    heading_smoothing_s : time constant (seconds) of the causal low-pass filter on A's heading
+        that defines the frame B is expressed and placed in (0: A's raw per-frame heading).
+    normalise_placement : replace each training take's mean standing offset of B (in A's
+        frame) by the action's mean, keeping the motion about it.
+    b_prior_weight : weight of the dual HMM's expectation of B in the trellis's match (0: off).
+        Each trellis row is matched on A's features *and* on its B frame against the B the
+        dual HMM expects given A's frames so far (forward-filtered state posteriors times B's
+        state means); the weight scales that block of the Mahalanobis distance D4.
+    normalise_stature : scale each training take's B about its feet to the action's mean
+        stature of B (joint sets with head and ankles only; others are left as they are).
+    n_candidates, continuity_weight, velocity_weight, timeline_weight, blend_frames : the
+        trellis's (see :class:`pipeline.models.trellis.TrellisGenerator`).
+    """
+
+    energy: float = 0.95
+    covariance_type: str = "full"
+    n_iter: int = 50
+    a_velocity: bool = True
+    heading_smoothing_s: float = 1.0
+    normalise_placement: bool = True
+    normalise_stature: bool = True
+    b_prior_weight: float = 0.0
+    n_candidates: int = 32
+    continuity_weight: float = 1.0
+    velocity_weight: float = 1.0
+    timeline_weight: float = 1.0
+    blend_frames: int = 4
+
+    def trellis(self, method: str) -> TrellisGenerator:
+        return TrellisGenerator(
+            method=method,
+            n_candidates=self.n_candidates,
+            continuity_weight=self.continuity_weight,
+            velocity_weight=self.velocity_weight,
+            timeline_weight=self.timeline_weight,
+            blend_frames=self.blend_frames,
+        )
+
+
+def smooth_heading(heading: np.ndarray, fps: float, time_constant_s: float) -> np.ndarray:
+    """Causal low-pass filter of a heading track: ``(T,)`` radians → ``(T,)`` radians (unwrapped).
+
+    A one-pole filter ``s_t = s_{t-1} + alpha (h_t - s_{t-1})``, ``alpha = 1 - exp(-1 / (tau fps))``,
+    started at ``s_0 = h_0``, on the unwrapped heading. ``time_constant_s = 0`` returns the
+    unwrapped heading. Causal, so a stream (:class:`OnlineFriend`) gets the same values.
+    """
+    unwrapped = np.unwrap(np.asarray(heading, float))
+    if time_constant_s <= 0 or len(unwrapped) == 0:
+        return unwrapped
+    alpha = 1.0 - np.exp(-1.0 / (time_constant_s * fps))
+    smoothed, _ = lfilter([alpha], [1.0, alpha - 1.0], unwrapped, zi=[(1.0 - alpha) * unwrapped[0]])
+    return smoothed
+
+
+class ModelBundle:
+    """One action's models and training frames.
+
+    Two frames of reference are used, both attached to person A:
+
+    - A's *body frame* (:func:`pipeline.models.features.to_body_frame`: A's root and
+      per-frame heading) for A's own pose: the PCA, the HMMs and the trellis's D4 see A there,
+      as the tracker does;
+    - A's *reference frame* (A's root and A's heading low-passed with time constant
+      ``heading_smoothing_s``, :func:`smooth_heading`) for B: B is learnt and generated in it
+      and placed back in the world by it. A's shoulder line turns by 10-30 degrees when A
+      reaches out or when the depth sensor jitters, and at a metre's distance a frame turning
+      with it would swing B sideways by 15-50 cm; the partner stands where A generally faces.
+
+    Attributes
+    ----------
+    action : the action label (``handshake``, ``shaking``, ...).
+    joints : the ``J`` joint names every pose uses.
+    fps : frame rate of the training data (and of the input generation expects).
+    pca_a : :class:`PCA` of A's flattened body-frame pose ``(3J,) → (Ka,)``.
+    hmm : :class:`GaussianHMM` on A's PCA coefficients — the tracker's dynamics.
+    pca_b : :class:`PCA` of B's flattened pose in A's reference frame ``(3J,) → (Kb,)``.
+    dual : :class:`DualHMM` on (A coefficients ``(Ka,)``, B coefficients ``(Kb,)``).
+    a_poses : ``(N, J, 3)`` A's training poses in A's body frame, metres.
+    b_poses : ``(N, J, 3)`` B's training poses in A's reference frame, metres (row ``i``
+        paired with ``a_poses[i]``; each take's standing offset normalised when
+        ``normalise_placement``).
+    lengths : ``(n_takes,)`` frames per training take, summing to ``N``.
+    parameters : :class:`TrainingParameters`.
+    info : the rest of the metadata: ``stature`` (A's stature in metres, ``{"mean", "std",
+        "per_take"}``, or None for joint sets other than the canonical 14), ``b_root_offset``
+        (B's mean floor position ``(x, z)`` in A's reference frame, metres: x ahead of A, z to
+        A's right), ``b_heading_offset`` (B's mean heading relative to A's, radians),
+        ``seed``, ``source``, ``created``, ``takes``, ``frames``, ``train_seconds``.
+    """
+
+    def __init__(self, action: str, joints, fps: float, pca_a: PCA, hmm: GaussianHMM, pca_b: PCA,
+                 dual: DualHMM, a_poses: np.ndarray, b_poses: np.ndarray, lengths: np.ndarray,
+                 parameters: TrainingParameters, info: dict):
+        self.action = action
+        self.joints = tuple(joints)
+        self.fps = float(fps)
+        self.pca_a, self.hmm, self.pca_b, self.dual = pca_a, hmm, pca_b, dual
+        self.a_poses = np.asarray(a_poses, float)
+        self.b_poses = np.asarray(b_poses, float)
+        self.lengths = np.asarray(lengths, dtype=np.int64)
+        self.parameters = parameters
+        self.info = dict(info)
+        self._generators: dict[str, TrellisGenerator] = {}
+        self._pose_index: cKDTree | None = None
+
+    @property
+    def n_states(self) -> int:
+        return int(self.hmm.n_states)
+
+    # ------------------------------------------------------------------ features
+
+    def a_coefficients(self, a_local: np.ndarray) -> np.ndarray:
+        """A's body-frame poses ``(T, J, 3)`` → PCA coefficients ``(T, Ka)``."""
+        return self.pca_a.transform(a_local.reshape(len(a_local), -1))
+
+    def a_features(self, a_local: np.ndarray, lengths=None) -> np.ndarray:
+        """The trellis's A features of body-frame poses ``(T, J, 3)``: ``(T, Ka)`` or ``(T, 2 Ka)``.
+
+        PCA coefficients, followed (``a_velocity``) by their backward difference per frame,
+        zero at the first frame of each take (``lengths``, default one take) — causal, so
+        online generation sees the same features as offline.
+        """
+        z = self.a_coefficients(a_local)
+        if not self.parameters.a_velocity:
+            return z
+        velocity = np.zeros_like(z)
+        velocity[1:] = np.diff(z, axis=0)
+        lengths = np.asarray(lengths if lengths is not None else [len(z)], dtype=np.int64)
+        velocity[np.cumsum(lengths)[:-1]] = 0.0
+        return np.hstack([z, velocity])
+
+    def reference_frame(self, a_motion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A's reference frame per frame: world ``(T, J, 3)`` → ``(root (T, 2), heading (T,))``."""
+        root = features.root_position(a_motion, self.joints)
+        heading = smooth_heading(features.heading(a_motion, self.joints), self.fps,
+                                 self.parameters.heading_smoothing_s)
+        return root, heading
+
+    def expected_b(self, z_a: np.ndarray) -> np.ndarray:
+        """The dual HMM's expectation of B's PCA coefficients given A's frames so far:
+        ``(T, Ka)`` → ``(T, Kb)`` (forward-filtered posteriors times B's state means)."""
+        filt = self.dual.hmm_a_.filter()
+        posteriors = np.stack([filt.update(z) for z in z_a])
+        return posteriors @ self.dual.means_b_
+
+    def trellis_inputs(self, a_local: np.ndarray) -> np.ndarray:
+        """What the trellis matches an input take by: body-frame poses ``(T, J, 3)`` → ``(T, Dx)``."""
+        x = self.a_features(a_local)
+        if self.parameters.b_prior_weight > 0:
+            x = np.hstack([x, self.expected_b(self.a_coefficients(a_local))])
+        return x
+
+    def generator(self, method: str = "viterbi") -> TrellisGenerator:
+        """The trellis over the training frames for ``method`` (built once, then reused)."""
+        if method not in METHODS:
+            raise InputError("method", f"expected one of {METHODS}, got {method!r}")
+        if method not in self._generators:
+            n = len(self.a_poses)
+            rows = self.a_features(self.a_poses, self.lengths)
+            covariance = None
+            weight = self.parameters.b_prior_weight
+            if weight > 0:
+                z_b = self.pca_b.transform(self.b_poses.reshape(n, -1))
+                n_a = rows.shape[1]
+                rows = np.hstack([rows, z_b])
+                # Weighting the B block by w in the Mahalanobis distance = its covariance over w².
+                scale = np.concatenate([np.ones(n_a), np.full(z_b.shape[1], 1.0 / weight)])
+                covariance = np.cov(rows, rowvar=False) * np.outer(scale, scale)
+            self._generators[method] = self.parameters.trellis(method).fit(
+                rows, self.b_poses.reshape(n, -1), self.lengths, a_covariance=covariance)
+        return self._generators[method]
+
+    # ------------------------------------------------------------------ generation
+
+    def _check_motion(self, a_motion, name: str = "a_motion") -> np.ndarray:
+        a = np.asarray(a_motion, dtype=float)
+        if a.ndim != 3 or a.shape[1:] != (len(self.joints), 3):
+            raise InputError(name, f"expected person A's motion of shape (T, {len(self.joints)}, 3) "
+                                   f"in the model's joint set, got shape {a.shape}")
+        if len(a) == 0 or not np.all(np.isfinite(a)):
+            raise InputError(name, "expected at least one frame of finite positions")
+        return a
+
+    def _place(self, b_reference: np.ndarray, a_motion: np.ndarray) -> np.ndarray:
+        """B in A's reference frame ``(T, J, 3)`` or ``(T, 3J)`` → world ``(T, J, 3)``."""
+        root, heading = self.reference_frame(a_motion)
+        return features.from_body_frame(b_reference.reshape(len(a_motion), len(self.joints), 3), root, heading)
+
+    def generate(self, a_motion, method: str = "viterbi", lag: int | None = None) -> np.ndarray:
+        """The friend for person A's motion.
+
+        a_motion : ``(T, J, 3)`` world poses of A (metres, y up) in the model's joint set, at
+            the model's ``fps``.
+        method : ``"viterbi"`` or ``"paper"`` (the trellis's search).
+        lag : None for offline generation over the whole input; an integer for online
+            fixed-lag generation (each frame decided ``lag`` frames after it arrives, as
+            :class:`OnlineFriend` does; ``"viterbi"`` only).
+
+        Returns ``(T, J, 3)`` world poses of B.
+        """
+        a = self._check_motion(a_motion)
+        if lag is not None:
+            if method != "viterbi":
+                raise InputError("method", "online fixed-lag generation needs method='viterbi'")
+            online = OnlineFriend(self, lag=lag)
+            emitted = [b for pose in a for _, b in online.push(pose)] + [b for _, b in online.flush()]
+            return np.stack(emitted)
+        a_local = features.to_body_frame(a, self.joints)[0]
+        return self._place(self.generator(method).generate(self.trellis_inputs(a_local)), a)
+
+    def nearest_neighbour(self, a_motion) -> np.ndarray:
+        """Baseline: per frame, B's training frame paired with the nearest A pose (Mahalanobis
+        distance over A's PCA coefficients). ``(T, J, 3)`` world → ``(T, J, 3)`` world."""
+        a = self._check_motion(a_motion)
+        if self._pose_index is None:
+            self._pose_index = cKDTree(self._whiten_pose(self.a_coefficients(self.a_poses)))
+        z = self.a_coefficients(features.to_body_frame(a, self.joints)[0])
+        _, rows = self._pose_index.query(self._whiten_pose(z))
+        return self._place(self.b_poses[rows], a)
+
+    def _whiten_pose(self, z: np.ndarray) -> np.ndarray:
+        # PCA coefficients are uncorrelated over the training frames: dividing by their
+        # standard deviations makes Euclidean distance the Mahalanobis distance.
+        return z / np.sqrt(np.maximum(self.pca_a.explained_variance_, 1e-12))
+
+    def state_mean(self, a_motion) -> np.ndarray:
+        """Baseline: the dual HMM's Viterbi states of A, each replaced by its B mean.
+        ``(T, J, 3)`` world → ``(T, J, 3)`` world."""
+        a = self._check_motion(a_motion)
+        z_a = self.a_coefficients(features.to_body_frame(a, self.joints)[0])
+        z_b = self.dual.state_mean_sequence(z_a, [len(a)])
+        return self._place(self.pca_b.inverse_transform(z_b), a)
+
+    def online(self, lag: int = 10) -> "OnlineFriend":
+        """A streaming generator of the friend with decision lag ``lag`` frames."""
+        return OnlineFriend(self, lag=lag)
+
+    # ------------------------------------------------------------------ the file
+
+    def metadata(self) -> dict:
+        """The JSON metadata stored beside the arrays."""
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "action": self.action,
+            "joints": list(self.joints),
+            "fps": self.fps,
+            "n_states": self.n_states,
+            "components": {"a": int(self.pca_a.n_components_), "b": int(self.pca_b.n_components_)},
+            "parameters": asdict(self.parameters),
+            **self.info,
+        }
+
+    def save(self, path) -> Path:
+        """Write the bundle to ``path`` (one ``.npz``; the name is used as given)."""
+        path = Path(path)
+        arrays = {}
+        arrays.update(self.pca_a.to_arrays("pca_a"))
+        arrays.update(self.hmm.to_arrays("hmm"))
+        arrays.update(self.pca_b.to_arrays("pca_b"))
+        arrays.update(self.dual.to_arrays("dual"))
+        arrays["frames.a"] = self.a_poses
+        arrays["frames.b"] = self.b_poses
+        arrays["frames.lengths"] = self.lengths
+        arrays["meta.json"] = np.array(json.dumps(self.metadata()))
+        if path.parent and not path.parent.exists():
+            raise InputError(path, f"folder {path.parent} does not exist")
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)
+        path.write_bytes(buffer.getvalue())
+        return path
+
+    @classmethod
+    def load(cls, path) -> "ModelBundle":
+        """Read a bundle written by :meth:`save`; InputError naming the file for anything else."""
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(path, "model bundle not found")
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                arrays = {key: npz[key] for key in npz.files}
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
+            raise InputError(path, f"not a readable model bundle (.npz): {exc}") from None
+        if "meta.json" not in arrays:
+            raise InputError(path, "not a model bundle: no meta.json metadata")
+        try:
+            meta = json.loads(str(arrays.pop("meta.json")))
+        except json.JSONDecodeError as exc:
+            raise InputError(path, f"corrupt metadata: {exc}") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            found = meta.get("format") if isinstance(meta, dict) else None
+            raise InputError(path, f"not a model bundle: format {found!r}, expected {FORMAT!r}")
+        version = meta.get("version")
+        if not isinstance(version, int) or version > VERSION or version < 1:
+            raise InputError(path, f"model bundle version {version!r} is not supported: this software reads "
+                                   f"version {VERSION} and older; retrain the model or upgrade")
+        try:
+            parameters = TrainingParameters(**meta["parameters"])
+            joints = tuple(meta["joints"])
+            bundle = cls(
+                action=str(meta["action"]), joints=joints, fps=float(meta["fps"]),
+                pca_a=PCA.from_arrays(arrays, "pca_a"), hmm=GaussianHMM.from_arrays(arrays, "hmm"),
+                pca_b=PCA.from_arrays(arrays, "pca_b"), dual=DualHMM.from_arrays(arrays, "dual"),
+                a_poses=arrays["frames.a"], b_poses=arrays["frames.b"], lengths=arrays["frames.lengths"],
+                parameters=parameters,
+                info={k: v for k, v in meta.items() if k not in _OWN_META},
+            )
+        except InputError as exc:
+            raise InputError(path, f"corrupt model bundle: {exc}") from None
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(path, f"corrupt model bundle: missing or malformed {exc}") from None
+        n, j = len(bundle.a_poses), len(joints)
+        if (bundle.a_poses.shape != (n, j, 3) or bundle.b_poses.shape != (n, j, 3)
+                or bundle.lengths.ndim != 1 or int(bundle.lengths.sum()) != n
+                or bundle.pca_a.mean_.shape != (3 * j,) or bundle.pca_b.mean_.shape != (3 * j,)):
+            raise InputError(path, f"corrupt model bundle: training frames {bundle.a_poses.shape}, "
+                                   f"{bundle.b_poses.shape} do not match {j} joints and the stored models")
+        return bundle
+
+
+_OWN_META = {"format", "version", "action", "joints", "fps", "n_states", "components", "parameters"}
+
+
+class OnlineFriend:
+    """The friend generated while person A's poses arrive, one at a time.
+
+    Each pushed pose is turned into A's features and reference frame with the same causal
+    recurrences as :meth:`ModelBundle.generate` (velocity from the previous frame, heading
+    low-passed), fed to an :class:`~pipeline.models.online.OnlineTrellis`, and each decided B
+    frame is placed in the world with the reference frame of *its* input frame.
+
+    Parameters
+    ----------
+    bundle : the trained :class:`ModelBundle`.
+    lag : frames between A's pose arriving and B's pose for it being emitted.
+    """
+
+    def __init__(self, bundle: ModelBundle, lag: int = 10):
+        self.bundle = bundle
+        self.lag = lag
+        self._trellis = OnlineTrellis(bundle.generator("viterbi"), lag=lag)
+        alpha_tau = bundle.parameters.heading_smoothing_s
+        self._alpha = 1.0 - np.exp(-1.0 / (alpha_tau * bundle.fps)) if alpha_tau > 0 else 1.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream; the next :meth:`push` is frame 0."""
+        self._trellis.reset()
+        self._filter = self.bundle.dual.hmm_a_.filter() if self.bundle.parameters.b_prior_weight > 0 else None
+        self._previous_z: np.ndarray | None = None
+        self._previous_raw: float | None = None
+        self._unwrapped = 0.0
+        self._smoothed = 0.0
+        self._frames: dict[int, tuple[np.ndarray, float]] = {}  # t -> (root (2,), heading)
+        self._t = 0
+
+    def push(self, a_pose) -> list[tuple[int, np.ndarray]]:
+        """Add A's world pose ``(J, 3)`` of the next frame → ``[(t, B's world pose (J, 3))]``
+        for the frames decided now (none during the first ``lag`` frames)."""
+        bundle = self.bundle
+        pose = bundle._check_motion(np.asarray(a_pose, float)[None], name="a_pose")
+        local, root, raw = features.to_body_frame(pose, bundle.joints)
+        z = bundle.a_coefficients(local)[0]
+        if bundle.parameters.a_velocity:
+            velocity = z - self._previous_z if self._previous_z is not None else np.zeros_like(z)
+            x = np.concatenate([z, velocity])
+        else:
+            x = z
+        if self._filter is not None:
+            x = np.concatenate([x, self._filter.update(z) @ bundle.dual.means_b_])
+        raw = float(raw[0])
+        if self._previous_raw is None:
+            self._unwrapped = self._smoothed = raw
+        else:
+            self._unwrapped += float(np.unwrap([self._previous_raw, raw])[1] - self._previous_raw)
+            self._smoothed += self._alpha * (self._unwrapped - self._smoothed)
+        self._previous_z, self._previous_raw = z, raw
+        self._frames[self._t] = (root[0], self._smoothed)
+        self._t += 1
+        return self._place(self._trellis.push(x))
+
+    def flush(self) -> list[tuple[int, np.ndarray]]:
+        """End of input: every frame not yet emitted, in order; then :meth:`reset`."""
+        out = self._place(self._trellis.flush())
+        self.reset()
+        return out
+
+    def _place(self, decided) -> list[tuple[int, np.ndarray]]:
+        out = []
+        for t, b_flat in decided:
+            root, heading = self._frames.pop(t)
+            local = b_flat.reshape(len(self.bundle.joints), 3)
+            out.append((t, features.from_body_frame(local, root, heading)))
+        return out
+
+
+# ---------------------------------------------------------------------- training
+
+def _stature(interactions: list[Interaction]) -> dict | None:
+    """A's stature per take (metres) where the joint set has a head and ankles, else None."""
+    if tuple(interactions[0].joints) != skeleton.JOINTS:
+        return None
+    per_take = [skeleton.height(it.a.positions) for it in interactions]
+    return {"mean": float(np.mean(per_take)), "std": float(np.std(per_take)), "per_take": per_take}
+
+
+def _check(interactions) -> tuple[str, tuple[str, ...], float]:
+    if not interactions:
+        raise InputError("interactions", "no training takes given")
+    labels = sorted({it.label for it in interactions})
+    if len(labels) != 1:
+        raise InputError("interactions", f"a model is trained for one action, got takes of {labels}; choose one")
+    joints, fps = interactions[0].joints, interactions[0].fps
+    for it in interactions:
+        if it.joints != joints:
+            raise InputError(it.name or "interactions", f"joint set {it.joints} differs from {joints}")
+        if abs(it.fps - fps) > 1e-6:
+            raise InputError(it.name or "interactions", f"fps {it.fps} differs from {fps}")
+        if it.frames < 2:
+            raise InputError(it.name or "interactions", "a take needs at least 2 frames")
+    return labels[0], joints, fps
+
+
+def _in_reference_frame(take: Interaction, joints, fps: float, time_constant_s: float) -> np.ndarray:
+    """B of one take in A's reference frame (A's root, A's low-passed heading): ``(T, J, 3)``."""
+    root = features.root_position(take.a.positions, joints)
+    heading = smooth_heading(features.heading(take.a.positions, joints), fps, time_constant_s)
+    return skeleton.to_local(take.b.positions, root, heading)
+
+
+def _normalise_placement(b_takes: list[np.ndarray], joints) -> list[np.ndarray]:
+    """Shift each take's B (in A's frame) so its mean floor position is the mean over all takes.
+
+    Where a pair happened to stand (10-50 cm apart from pair to pair in the real data) is not
+    told by A's motion; the friend stands at the typical offset and keeps each take's motion
+    about it (being pushed back, stepping in).
+    """
+    take_means = [features.root_position(b, joints).mean(axis=0) for b in b_takes]
+    overall = np.average(take_means, axis=0, weights=[len(b) for b in b_takes])
+    out = []
+    for b, mean in zip(b_takes, take_means):
+        shifted = b.copy()
+        shifted[..., 0] += overall[0] - mean[0]
+        shifted[..., 2] += overall[1] - mean[1]
+        out.append(shifted)
+    return out
+
+
+def _normalise_stature(b_takes: list[np.ndarray], b_world: list[np.ndarray], joints) -> list[np.ndarray]:
+    """Scale each take's B (in A's frame) about its root on the floor to the takes' mean stature.
+
+    Partners differ in height by up to 35 cm in the synthesised data; the friend is a virtual
+    character of typical build. Only for the canonical joint set, whose stature is measured by
+    :func:`pipeline.skeleton.height`.
+    """
+    if tuple(joints) != skeleton.JOINTS:
+        return b_takes
+    statures = np.array([skeleton.height(b) for b in b_world])
+    typical = float(np.average(statures, weights=[len(b) for b in b_takes]))
+    out = []
+    for b, stature in zip(b_takes, statures):
+        root = features.root_position(b, joints)
+        foot = np.stack([root[:, 0], np.zeros(len(b)), root[:, 1]], axis=-1)[:, None, :]
+        out.append(foot + (b - foot) * (typical / stature))
+    return out
+
+
+def train_model(interactions: list[Interaction], n_states: int | None = None, seed: int = 0,
+                parameters: TrainingParameters | None = None, source: str = "") -> ModelBundle:
+    """Train one action's bundle from two-person takes (see the module docstring for the steps).
+
+    interactions : takes of ONE action, all in one joint set and frame rate (any joint set
+        with shoulders, e.g. the canonical 14 or the 8-joint upper body).
+    n_states : HMM states; None chooses by BIC among :data:`STATE_CANDIDATES`.
+    seed : random seed of the HMMs' initialisation.
+    parameters : :class:`TrainingParameters` (default: the documented defaults).
+    source : a description of the training data, stored in the metadata.
+    """
+    started = time.perf_counter()
+    parameters = parameters or TrainingParameters()
+    action, joints, fps = _check(interactions)
+    a_local = np.concatenate([features.to_body_frame(it.a.positions, joints)[0] for it in interactions])
+    b_takes = [_in_reference_frame(it, joints, fps, parameters.heading_smoothing_s) for it in interactions]
+    if parameters.normalise_stature:
+        b_takes = _normalise_stature(b_takes, [it.b.positions for it in interactions], joints)
+    if parameters.normalise_placement:
+        b_takes = _normalise_placement(b_takes, joints)
+    b_local = np.concatenate(b_takes)
+    lengths = np.array([it.frames for it in interactions], dtype=np.int64)
+    n = len(a_local)
+
+    # (1) PCA of A, (2) the single-person HMM.
+    pca_a = PCA(energy=parameters.energy).fit(a_local.reshape(n, -1))
+    z_a = pca_a.transform(a_local.reshape(n, -1))
+    if n_states is None:
+        n_states, _ = select_n_states(z_a, lengths, candidates=STATE_CANDIDATES, criterion="bic", random_state=seed,
+                                      covariance_type=parameters.covariance_type, n_iter=parameters.n_iter)
+    n_states = int(n_states)
+    if n_states < 1 or n_states > n:
+        raise InputError("n_states", f"expected 1 to {n} states (one per training frame at most), got {n_states}")
+    hmm = GaussianHMM(n_states=n_states, covariance_type=parameters.covariance_type, n_iter=parameters.n_iter,
+                      random_state=seed).fit(z_a, lengths)
+
+    # (3) B's block of the two-person PCA, (4) the dual HMM.
+    pca_b = PCA(energy=parameters.energy).fit(b_local.reshape(n, -1))
+    z_b = pca_b.transform(b_local.reshape(n, -1))
+    dual = DualHMM(n_states=n_states, covariance_type=parameters.covariance_type, n_iter=parameters.n_iter,
+                   random_state=seed).fit(z_a, z_b, lengths)
+
+    # Where B stands relative to A (for placing a friend where no A root is available).
+    b_root = features.root_position(b_local, joints)
+    b_heading = features.heading(b_local, joints)
+    info = {
+        "stature": _stature(interactions),
+        "b_root_offset": b_root.mean(axis=0).tolist(),
+        "b_heading_offset": float(np.arctan2(np.sin(b_heading).mean(), np.cos(b_heading).mean())),
+        "seed": int(seed),
+        "source": source,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "takes": len(interactions),
+        "frames": int(n),
+    }
+    bundle = ModelBundle(action, joints, fps, pca_a, hmm, pca_b, dual, a_local, b_local, lengths, parameters, info)
+    bundle.generator("viterbi")  # (5) the trellis over the training frames
+    bundle.info["train_seconds"] = round(time.perf_counter() - started, 3)
+    return bundle
