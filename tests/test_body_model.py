@@ -132,6 +132,15 @@ def test_observation_geometry(scene, camera):
     np.testing.assert_allclose(work, (full + 0.5) * 0.5 - 0.5, atol=1e-9)
 
 
+def test_specks_of_noise_do_not_stretch_the_person_box(scene, camera):
+    pose, clean = scene
+    noisy = project_silhouette(pose, camera, STATURE)
+    noisy[5:7, 300:303] = True  # a few pixels of noise far from the person
+    obs = bm.Observation.from_silhouette(noisy, camera)
+    assert obs.bbox == clean.bbox
+    np.testing.assert_array_equal(obs.extent, clean.extent)
+
+
 def test_bad_inputs_are_reported(camera):
     with pytest.raises(InputError, match="silhouette"):
         bm.Observation.from_silhouette(np.zeros((120, 160), bool), camera)

@@ -62,6 +62,10 @@ OUTLINE_SEGMENTS: tuple[str, ...] = (
     "left_thigh", "left_shank", "right_thigh", "right_shank",
 )
 
+#: Border, in working pixels, added around the likelihood's maps; sample points off the image
+#: read it. Points within it need no clamping, which saves work in the common case.
+PAD = 16
+
 #: Nearest depth (metres in front of the camera) a vertex is projected at; vertices closer or
 #: behind the camera are clamped there so their cones stay finite.
 MIN_DEPTH = 0.05
@@ -201,17 +205,18 @@ class ConeBodyModel:
         return np.stack([(uv[0] - reach).min(axis=1), (uv[1] - reach).min(axis=1),
                          (uv[0] + reach).max(axis=1), (uv[1] + reach).max(axis=1)], axis=1)
 
-    def _sample_xy(self, uv, depth, camera, interior_out=None, outline_out=None):
+    def _sample_xy(self, uv, depth, camera, interior_out=None, outline_out=None, offset=0.0):
         """Sample points, coordinate first: interior ``(2, P, 16·A·B)``, outline ``(2, P, E·A·2)``.
 
-        ``interior_out`` / ``outline_out``: optional arrays of those shapes to write into.
+        ``interior_out`` / ``outline_out``: optional arrays of those shapes to write into;
+        ``offset`` is added to every coordinate.
         """
         start, axis, normal, w0, w1 = self._cones(uv, depth, camera)
         # A point at (u, v) of a cone is a + u·d + v(1-u)·w0·n + vu·w1·n: a fixed linear
         # combination of four per-cone vectors, so all points of all cones of all particles
         # are one matrix product.
         basis = np.empty(start.shape + (4,))
-        basis[..., 0] = start
+        basis[..., 0] = start + offset
         basis[..., 1] = axis
         basis[..., 2] = w0 * normal
         basis[..., 3] = w1 * normal
@@ -257,17 +262,18 @@ class Observation:
     ----------
     camera : the camera at the working resolution ``w × h``.
     full_camera : the camera of the silhouette as given.
-    outside_cost : ``(h + 2, w + 2)`` capped distance to the foreground / cap, in [0, 1].
-    edge_cost : ``(h + 2, w + 2)`` capped distance to the silhouette boundary / cap, in [0, 1].
-    cell_id : ``(h + 2, w + 2)`` for each working pixel, the coverage cell it lies in:
+    outside_cost : ``(h + 2 PAD, w + 2 PAD)`` capped distance to the foreground / cap, in [0, 1].
+    edge_cost : same shape, capped distance to the silhouette boundary / cap, in [0, 1].
+    cell_id : same shape, for each working pixel, the coverage cell it lies in:
         0..n_cells-1 for the silhouette's cells, ``n_cells`` off the silhouette.
     n_cells : number of silhouette cells (0: nobody there).
     extent : ``(4,)`` the silhouette's left, top, right, bottom edges, working pixels.
     extent_cap : difference of extents (working pixels) at which the extent cost saturates.
     n_pixels : foreground pixels in the full-resolution silhouette.
-    bbox : ``(x0, y0, x1, y1)`` foreground bounding box, full-resolution pixels (inclusive).
+    bbox : ``(x0, y0, x1, y1)`` the person's box, full-resolution pixels (inclusive): the
+        foreground blobs of at least ``min_blob`` of the largest one's area.
     bottom_centre : ``(2,)`` full-resolution pixel under the person: the median foreground
-        column of the lowest foreground row.
+        column of the box's lowest row.
     """
 
     camera: Camera
@@ -300,7 +306,7 @@ class Observation:
     @classmethod
     def from_silhouette(cls, silhouette: np.ndarray, camera: Camera, working_width: int = 160,
                         cells_per_height: float = 24.0, inside_cap: float = 0.15, edge_cap: float = 0.06,
-                        extent_cap: float = 0.1, min_pixels: int = 30) -> "Observation":
+                        extent_cap: float = 0.1, min_pixels: int = 30, min_blob: float = 0.1) -> "Observation":
         """Precompute the likelihood's maps for one binary silhouette.
 
         Parameters
@@ -313,31 +319,33 @@ class Observation:
         inside_cap, edge_cap, extent_cap : distances at which the inside, edge and extent
             costs saturate, as fractions of the silhouette's height.
         min_pixels : fewer foreground pixels than this means nobody is there.
+        min_blob : the person's box (extent term, floor point) spans the connected blobs of at
+            least this fraction of the largest blob's area, so specks of noise do not stretch it.
         """
         mask = np.asarray(silhouette)
         if mask.shape != (camera.height, camera.width):
             raise InputError("silhouette", f"expected a ({camera.height}, {camera.width}) mask to match the camera, "
                                            f"got shape {mask.shape}")
-        mask = mask.astype(bool, copy=False)
+        mask = np.ascontiguousarray(mask, dtype=bool)
         width = min(int(working_width), camera.width)
         height = max(1, int(round(camera.height * width / camera.width)))
         work = working_camera(camera, width, height)
         n_pixels = int(np.count_nonzero(mask))
         if n_pixels < min_pixels:
-            blank = np.ones((height + 2, width + 2))
+            blank = np.ones((height + 2 * PAD, width + 2 * PAD))
             return cls(work, camera, blank, blank.copy(), np.zeros(blank.shape, np.intp), 0,
                        np.zeros(4), 1.0, n_pixels, None, None)
-        rows = np.flatnonzero(mask.any(axis=1))
-        cols = np.flatnonzero(mask.any(axis=0))
-        bbox = (int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1]))
-        bottom = np.array([np.median(np.flatnonzero(mask[rows[-1]])), rows[-1]], dtype=float)
+        mask8 = mask.view(np.uint8)
+        bbox = _person_box(mask8, min_blob)
+        lowest = mask[bbox[3], bbox[0]:bbox[2] + 1]
+        bottom = np.array([bbox[0] + np.median(np.flatnonzero(lowest)), bbox[3]], dtype=float)
         sx, sy = width / camera.width, height / camera.height
         # The box's edges lie half a pixel beyond the extreme pixel centres; a full-resolution
         # coordinate X is (X + 0.5) s - 0.5 at the working resolution.
         extent = np.array([bbox[0] * sx - 0.5, bbox[1] * sy - 0.5, (bbox[2] + 1) * sx - 0.5, (bbox[3] + 1) * sy - 0.5])
         person_height = (bbox[3] - bbox[1] + 1) * sy
 
-        small = mask.astype(np.uint8) * 255
+        small = mask8 * np.uint8(255)
         if (width, height) != (camera.width, camera.height):
             small = cv2.resize(small, (width, height), interpolation=cv2.INTER_AREA)
         fg = small >= 128
@@ -373,33 +381,50 @@ class Observation:
                    max(1.0, extent_cap * person_height), n_pixels, bbox, bottom)
 
 
+def _person_box(mask8: np.ndarray, min_blob: float) -> tuple[int, int, int, int]:
+    """Inclusive pixel box ``(x0, y0, x1, y1)`` of the blobs of ``mask8`` (uint8 0/1) holding at
+    least ``min_blob`` of the largest blob's area."""
+    count, _, stats, _ = cv2.connectedComponentsWithStats(mask8, connectivity=8)
+    stats = stats[1:]
+    keep = stats[stats[:, cv2.CC_STAT_AREA] >= min_blob * stats[:, cv2.CC_STAT_AREA].max()]
+    x0, y0 = keep[:, cv2.CC_STAT_LEFT], keep[:, cv2.CC_STAT_TOP]
+    x1 = x0 + keep[:, cv2.CC_STAT_WIDTH] - 1
+    y1 = y0 + keep[:, cv2.CC_STAT_HEIGHT] - 1
+    return int(x0.min()), int(y0.min()), int(x1.max()), int(y1.max())
+
+
 def _pad(image: np.ndarray, value) -> np.ndarray:
-    out = np.full((image.shape[0] + 2, image.shape[1] + 2), value, dtype=image.dtype)
-    out[1:-1, 1:-1] = image
+    """``image`` inside a border of :data:`PAD` pixels of ``value``."""
+    out = np.full((image.shape[0] + 2 * PAD, image.shape[1] + 2 * PAD), value, dtype=image.dtype)
+    out[PAD:-PAD, PAD:-PAD] = image
     return out
 
 
-def _pixel_index(x: np.ndarray, y: np.ndarray, shape: tuple[int, int], overwrite: bool = False,
-                 out: np.ndarray | None = None) -> np.ndarray:
-    """Flat index into a map padded by one pixel of the pixel nearest to ``(x, y)``.
+def _pixel_index(x: np.ndarray, y: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Flat index ``(...)`` into a padded map of the pixel nearest to ``(x, y)`` (working pixels).
 
-    Points outside the image land on the padding. ``floor(x + 0.5) + 1`` clamped to the map
-    is computed as ``floor(clip(x + 1.5))``, the same over the clamped range. With
-    ``overwrite`` the work is done in ``x`` and ``y`` themselves (no temporaries).
+    The pixel nearest to ``x`` is ``floor(x + 0.5)``, column ``floor(x + 0.5 + PAD)`` of the
+    padded map, clamped to the map: points beyond the border read its edge.
     """
     rows, cols = shape
-    if not overwrite:
-        x, y = x + 0.0, y + 0.0
-    for coordinate, size in ((x, cols), (y, rows)):
-        coordinate += 1.5
-        np.maximum(coordinate, 0.0, out=coordinate)
-        np.minimum(coordinate, size - 1.0, out=coordinate)
-        np.floor(coordinate, out=coordinate)
-    y *= cols
-    y += x
-    if out is None:
-        return y.astype(np.intp)
+    ix = np.clip(np.floor(x + (0.5 + PAD)), 0, cols - 1)
+    iy = np.clip(np.floor(y + (0.5 + PAD)), 0, rows - 1)
+    return (iy * cols + ix).astype(np.intp)
+
+
+def _shifted_pixel_index(x: np.ndarray, y: np.ndarray, shape: tuple[int, int], clamp: bool, out: np.ndarray) -> np.ndarray:
+    """:func:`_pixel_index` of points already shifted by ``0.5 + PAD``, overwriting ``x`` and ``y``.
+
+    Shifted coordinates of points on the padded map are non-negative, so truncation is the
+    floor; ``clamp`` is only needed when some point may lie beyond the border.
+    """
+    rows, cols = shape
+    if clamp:
+        np.clip(x, 0.0, cols - 1.0, out=x)
+        np.clip(y, 0.0, rows - 1.0, out=y)
     out[...] = y
+    out *= cols
+    out += x.astype(np.intp)
     return out
 
 
@@ -456,10 +481,15 @@ class Likelihood:
         uv, depth = _project(poses, obs.camera)
         extent = _extent_cost(body._extents(uv, depth, obs.camera), obs)
         interior, outline = body._sample_xy(uv, depth, obs.camera, self._array("interior", (2, n, body.n_interior)),
-                                            self._array("outline", (2, n, body.n_outline)))
+                                            self._array("outline", (2, n, body.n_outline)), offset=0.5 + PAD)
+        # Every sample point lies within the largest cone radius of some vertex.
+        reach = obs.camera.fx * body.radii.max() / depth.min()
+        rows, cols = obs.outside_cost.shape
+        clamp = not (uv[0].min() - reach > -0.5 - PAD and uv[0].max() + reach < cols - PAD - 1.5
+                     and uv[1].min() - reach > -0.5 - PAD and uv[1].max() + reach < rows - PAD - 1.5)
 
-        pixels = _pixel_index(interior[0], interior[1], obs.outside_cost.shape, overwrite=True,
-                              out=self._array("pixels", (n, body.n_interior), np.intp))
+        pixels = _shifted_pixel_index(interior[0], interior[1], (rows, cols), clamp,
+                                      self._array("pixels", (n, body.n_interior), np.intp))
         looked_up = self._array("looked_up", (n, body.n_interior))
         inside = np.take(obs.outside_cost.ravel(), pixels, out=looked_up).mean(axis=1)
 
@@ -473,8 +503,8 @@ class Likelihood:
         hit[cells] = True
         coverage = np.count_nonzero(hit.reshape(n, stride)[:, :-1], axis=1) / obs.n_cells
 
-        pixels = _pixel_index(outline[0], outline[1], obs.edge_cost.shape, overwrite=True,
-                              out=self._array("outline_pixels", (n, body.n_outline), np.intp))
+        pixels = _shifted_pixel_index(outline[0], outline[1], (rows, cols), clamp,
+                                      self._array("outline_pixels", (n, body.n_outline), np.intp))
         looked_up = self._array("outline_looked_up", (n, body.n_outline))
         edge = np.take(obs.edge_cost.ravel(), pixels, out=looked_up).mean(axis=1)
         return CostTerms(inside, coverage, edge, extent, _combine(inside, coverage, edge, extent, body.weights))

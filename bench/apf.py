@@ -1,0 +1,148 @@
+"""Frames per second of the annealed particle filter against a per-particle likelihood.
+
+The tracker (``pipeline.vision.apf.AnnealedParticleFilter``, the paper's 10 layers × 256
+particles) follows person A of a synthetic handshake (``synthesize("handshake")``, take 3),
+rendered to silhouettes by ``pipeline.vision.render.project_silhouette`` through the default
+camera at 320×240 and 640×480, with a PCA (95 % energy) and a 20-state HMM trained on takes
+0–2. Rendering and training are not timed.
+
+- ``fps``: frames tracked per second after the first frame (``time.perf_counter`` over the
+  whole ``step``: silhouette maps, prediction, 10 annealing layers, estimate), the faster of
+  ``REPEATS`` identical runs (the machine is shared); ``init_s`` is the first frame (the
+  heading-sector search) on its own.
+- ``baseline_fps``: the same tracker, same frames, with the likelihood evaluated one particle
+  at a time by ``body_model.cost_reference`` (the straightforward loop over cones) — measured
+  on ``BASELINE_FRAMES`` frames after the same first frame.
+- ``ratio``: ``fps / baseline_fps``.
+- ``likelihood_us``, ``reference_us``: the likelihood alone, microseconds per particle, for
+  256 particles at once and one at a time (the baseline's loop); ``single_us``: the
+  vectorised code called with one particle at a time, which separates what batching over
+  particles gains from what vectorising over points and cones gains.
+- ``mpjpe_mm``: mean per-joint position error of the fast run against the rendered truth.
+
+Prints ONE JSON object: ``{"cases": [...], "parameters": {...}}``.
+
+Run: ``.venv/bin/python bench/apf.py``
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+from pipeline import skeleton
+from pipeline.mocap.synth import synthesize
+from pipeline.models import features
+from pipeline.models.hmm import GaussianHMM
+from pipeline.models.pca import PCA
+from pipeline.vision.apf import AnnealedParticleFilter
+from pipeline.vision.body_model import Likelihood, Observation, cost_reference
+from pipeline.vision.camera import Camera
+from pipeline.vision.render import project_silhouette
+
+SIZES = ((320, 240), (640, 480))
+N_LAYERS = 10
+N_PARTICLES = 256
+FRAMES = 90
+BASELINE_FRAMES = 2
+REPEATS = 2
+N_STATES = 20
+SEED = 0
+
+
+class PerParticleLikelihood:
+    """The same cost as :class:`Likelihood`, one particle at a time (``cost_reference`` in a loop)."""
+
+    def __init__(self, likelihood: Likelihood):
+        self.body = likelihood.body
+        self._likelihood = likelihood
+
+    def __call__(self, poses: np.ndarray, obs: Observation) -> np.ndarray:
+        return np.array([cost_reference(pose, obs, self.body) for pose in poses])
+
+    def terms(self, poses: np.ndarray, obs: Observation):
+        # Only the confidence of the one estimated pose per frame asks for the separate terms.
+        return self._likelihood.terms(poses, obs)
+
+
+def train_models(takes):
+    local = [features.to_body_frame(t.a.positions)[0].reshape(len(t.a.positions), -1) for t in takes]
+    pca = PCA(0.95).fit(np.concatenate(local))
+    hmm = GaussianHMM(n_states=N_STATES, init="kmeans", random_state=SEED)
+    hmm.fit(pca.transform(np.concatenate(local)), lengths=[len(x) for x in local])
+    return pca, hmm
+
+
+def run_case(size, pca, hmm, truth, stature):
+    camera = Camera.default(*size)
+    silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
+    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, n_layers=N_LAYERS, n_particles=N_PARTICLES,
+                                     random_state=SEED)
+    fps, init_s = 0.0, np.inf
+    for _ in range(REPEATS):  # the same track each time (reset re-seeds); keep the fastest run
+        tracker.reset()
+        start = time.perf_counter()
+        results = [tracker.step(silhouettes[0])]
+        init_s = min(init_s, time.perf_counter() - start)
+        start = time.perf_counter()
+        results += [tracker.step(s) for s in silhouettes[1:]]
+        fps = max(fps, (len(silhouettes) - 1) / (time.perf_counter() - start))
+    error = np.linalg.norm(np.array([r.pose for r in results]) - truth, axis=-1).mean() * 1000
+
+    tracker.reset()
+    tracker.step(silhouettes[0])
+    fast = tracker.likelihood
+    tracker.likelihood = PerParticleLikelihood(fast)
+    start = time.perf_counter()
+    for s in silhouettes[1:1 + BASELINE_FRAMES]:
+        tracker.step(s)
+    baseline_fps = BASELINE_FRAMES / (time.perf_counter() - start)
+
+    obs = Observation.from_silhouette(silhouettes[1], camera)
+    poses = tracker.poses(tracker.root, tracker.heading, tracker.coefficients)
+    repeats = 50
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fast(poses, obs)
+    likelihood_us = (time.perf_counter() - start) / repeats / len(poses) * 1e6
+    start = time.perf_counter()
+    for pose in poses:
+        cost_reference(pose, obs, fast.body)
+    reference_us = (time.perf_counter() - start) / len(poses) * 1e6
+    start = time.perf_counter()
+    for pose in poses:
+        fast(pose[None], obs)
+    single_us = (time.perf_counter() - start) / len(poses) * 1e6
+    return {
+        "size": f"{size[0]}x{size[1]}", "layers": N_LAYERS, "particles": N_PARTICLES,
+        "fps": round(fps, 1), "baseline_fps": round(baseline_fps, 2), "ratio": round(fps / baseline_fps, 1),
+        "init_s": round(init_s, 2), "likelihood_us": round(likelihood_us, 2), "reference_us": round(reference_us, 1),
+        "single_us": round(single_us, 1),
+        "mpjpe_mm": round(float(error), 1), "frames": len(silhouettes), "baseline_frames": BASELINE_FRAMES,
+    }
+
+
+def main() -> None:
+    takes = synthesize("handshake", takes=4, seed=SEED)
+    pca, hmm = train_models(takes[:3])
+    truth = takes[3].a.positions[:FRAMES]
+    stature = skeleton.height(truth)
+    cases = [run_case(size, pca, hmm, truth, stature) for size in SIZES]
+    print(json.dumps({
+        "cases": cases,
+        "parameters": {
+            "motion": "synthesize('handshake', takes=4, seed=0): train takes 0-2, track take 3 person A",
+            "pca_components": int(pca.n_components_), "hmm_states": N_STATES, "stature_m": round(stature, 3),
+            "working_width": 160, "survival_rate": 0.5, "seed": SEED,
+            "cpu_count": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version(),
+            "numpy": np.__version__,
+        },
+    }))
+
+
+if __name__ == "__main__":
+    main()
