@@ -6,6 +6,7 @@ import pytest
 from pipeline.errors import InputError
 from pipeline.models.dual_hmm import DualHMM, select_n_states
 from pipeline.models.hmm import GaussianHMM
+from pipeline.models.pca import PCA
 
 
 def paired_data(n_frames=1500, seed=0):
@@ -103,3 +104,30 @@ def test_bad_input_is_reported():
         DualHMM(n_states=3).fit(XA, XB, lengths=[50, 49])
     with pytest.raises(RuntimeError, match="fit"):
         DualHMM().state_mean_sequence(XA)
+
+
+@pytest.mark.needs_shared_data
+def test_real_handshakes_b_follows_a(shared_data):
+    """HHI handshakes (real two-person capture): B's state means read along A's decoded states
+    predict held-out partners far better than B's average pose."""
+    folder = shared_data / "hhi-butepage" / "shaking"
+    takes = sorted(folder.glob("pair_*_user_1.txt"))
+    if len(takes) < 3:
+        pytest.skip(f"needs at least 3 handshake takes (pair_*_user_1.txt + _user_2.txt) in {folder}")
+    pairs = []
+    for a_file in takes:
+        a = np.loadtxt(a_file)[:, 2:] / 1000.0  # drop time delta and joint count; mm -> m
+        b = np.loadtxt(a_file.with_name(a_file.name.replace("_user_1", "_user_2")))[:, 2:] / 1000.0
+        n = min(len(a), len(b))
+        pairs.append((a[:n], b[:n]))
+    train, test = pairs[:-2], pairs[-2:]
+    XA, XB = np.concatenate([a for a, _ in train]), np.concatenate([b for _, b in train])
+    pca_a, pca_b = PCA(0.95).fit(XA), PCA(0.95).fit(XB)
+    model = DualHMM(n_states=8, init="kmeans", random_state=0, covariance_floor=1e-5)
+    model.fit(pca_a.transform(XA), pca_b.transform(XB), [len(a) for a, _ in train])
+
+    TA, TB = np.concatenate([a for a, _ in test]), np.concatenate([b for _, b in test])
+    predicted = pca_b.inverse_transform(model.state_mean_sequence(pca_a.transform(TA), [len(a) for a, _ in test]))
+    joint_error = np.linalg.norm((predicted - TB).reshape(len(TB), -1, 3), axis=-1).mean()
+    baseline = np.linalg.norm((XB.mean(axis=0) - TB).reshape(len(TB), -1, 3), axis=-1).mean()
+    assert joint_error < 0.6 * baseline

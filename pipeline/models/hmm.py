@@ -429,7 +429,7 @@ class GaussianHMM:
         X = as_frames(X)
         lengths = check_lengths(lengths, len(X))
         if self.warm_start and hasattr(self, "means_"):
-            self._parameters(n_dims=X.shape[1])
+            self.startprob_, self.transmat_, self.means_, self.covars_ = self._parameters(n_dims=X.shape[1])
         else:
             if len(X) < self.n_states:
                 raise InputError("X", f"has {len(X)} frames, fewer than n_states={self.n_states}")
