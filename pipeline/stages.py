@@ -75,7 +75,10 @@ class PipelineOptions:
     background_frames : learn the background from the first N frames; None → from a robust
         per-pixel median over frames sampled across the whole video (works when no frame is
         empty, as long as the person moves).
-    background_image : a clean background image instead (for example render-actor's background.png).
+    background_clip : a separate video of the empty scene, through the same camera, to learn from
+        (the most faithful choice: it has the real sensor noise and compression).
+    background_image : a clean background image instead (for example render-actor's background.png);
+        it carries no noise statistics, so the subtractor's noise floor stands in for them.
     overlay_skeleton : draw the tracked person's skeleton over the frame too.
     seed : random seed of the tracker.
     """
@@ -86,6 +89,7 @@ class PipelineOptions:
     camera: str | None = None
     process_width: int = 320
     background_frames: int | None = None
+    background_clip: str | None = None
     background_image: str | None = None
     overlay_skeleton: bool = False
     seed: int = 0
@@ -288,7 +292,7 @@ def load_camera(path: str | None, size: tuple[int, int]) -> Camera:
 def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOptions, method: str = "horprasert"):
     """A fitted background subtractor for the video (see :class:`PipelineOptions`).
 
-    With neither ``background_image`` nor ``background_frames``, background frames are made
+    With none of ``background_clip``, ``background_image`` or ``background_frames``, background frames are made
     from frames sampled across the whole video: the per-pixel median is the background, and
     pixels far from it (the moving person) are replaced by it, so the per-pixel spread is
     learnt from the sensor noise of the real frames.
@@ -300,7 +304,11 @@ def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOpt
         image = cv2.imread(str(options.background_image), cv2.IMREAD_COLOR)
         if image is None:
             raise InputError(options.background_image, "is not an image OpenCV can read")
-        return subtractor.fit([cv2.resize(image, size, interpolation=cv2.INTER_AREA)])
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        # One clean image has no spread: the subtractor's noise floor stands in for it.
+        return subtractor.fit([image, image])
+    if options.background_clip is not None:
+        return subtractor.fit(list(video_io.read_frames(options.background_clip, size=size, strict=False)))
     if options.background_frames is not None:
         return subtractor.fit(list(video_io.read_frames(video_path, max_frames=options.background_frames, size=size)))
     info = video_io.probe(video_path)

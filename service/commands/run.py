@@ -81,6 +81,7 @@ def demo(args) -> int:
     from pipeline.stages import PipelineOptions, run_pipeline
     from pipeline.vision.camera import Camera
     from pipeline.vision.render import render_actor
+    from pipeline.vision.scene import apply_sensor_effects
     from pipeline.vision.video import VideoWriter
 
     out = Path(args.out)
@@ -102,11 +103,16 @@ def demo(args) -> int:
         for frame in clip.frames:
             writer.write(frame)
     cv2.imwrite(str(out / "background.png"), clip.background)
+    # A second of the empty room through the same sensor and encoder: the background model's data.
+    rng = np.random.default_rng(DEMO_TEST_SEED)
+    with VideoWriter(out / "background.mp4", test.fps, (camera.width, camera.height)) as writer:
+        for i in range(30):
+            writer.write(apply_sensor_effects(clip.background, -(i + 1) / test.fps, rng))
     camera.save(out / "camera.json")
     np.savez_compressed(out / "truth.npz", a=test.a.positions, b=test.b.positions, joints=np.array(test.joints))
 
     say("3/4 running the pipeline: background subtraction → tracker → trellis → renderer ...")
-    options = PipelineOptions(camera=str(out / "camera.json"), background_image=str(out / "background.png"))
+    options = PipelineOptions(camera=str(out / "camera.json"), background_clip=str(out / "background.mp4"))
     bar = ProgressBar(test.frames)
     try:
         summary = asyncio.run(run_pipeline(out / "input.mp4", bundle, out, options, progress=bar))
