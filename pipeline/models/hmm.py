@@ -788,6 +788,6 @@ def select_n_states(
     scores = {}
     for n in candidates:
         model = GaussianHMM(n_states=n, random_state=random_state, **hmm_params).fit(train_x, train_len)
-        scores[n] = model.bic(train_x, train_len) if criterion == "bic" else model.score(test_x, test_len)
+        scores[n] = float(model.bic(train_x, train_len) if criterion == "bic" else model.score(test_x, test_len))
     pick = min if criterion == "bic" else max
     return pick(scores, key=scores.get), scores
