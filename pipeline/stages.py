@@ -22,8 +22,6 @@ import numpy as np
 from . import skeleton
 from .errors import InputError
 from .graph import Stage, StageStats, run_graph
-from .models import features
-from .models.online import OnlineTrellis
 from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
 from .vision import video as video_io
 from .vision.background import make_subtractor
@@ -137,43 +135,30 @@ class TrackerStage(Stage):
 class TrellisStage(Stage):
     """Online fixed-lag trellis: the friend for frame t once frame t + lag has been tracked.
 
-    The friend is generated in the tracked person's body frame and placed back in the world
-    with the person's root and heading *at frame t*. A frame without a tracked person ends
-    the current trellis sequence (its frames are decided at once) and passes on with no friend.
+    :class:`pipeline.models.bundle.OnlineFriend` does the work (the same causal features and
+    placement as offline generation). A frame without a tracked person ends the current
+    sequence (its frames are decided at once) and passes on with no friend.
     """
 
     name = "trellis"
 
     def __init__(self, bundle, lag: int):
-        self.bundle = bundle
-        self.online = OnlineTrellis(bundle.generator("viterbi"), lag=lag)
+        self.online = bundle.online(lag=lag)
         self.waiting: deque[Frame] = deque()  # frames in the trellis, not yet decided, in order
-        self.previous_z: np.ndarray | None = None
-
-    def _features(self, frame: Frame) -> np.ndarray:
-        """The bundle's A features, computed causally one frame at a time (as offline)."""
-        local, _, _ = features.to_body_frame(frame.a_pose[None], self.bundle.joints)
-        z = self.bundle.a_coefficients(local)[0]
-        velocity = np.zeros_like(z) if self.previous_z is None else z - self.previous_z
-        self.previous_z = z
-        return np.concatenate([z, velocity]) if self.bundle.parameters.a_velocity else z
 
     def _decided(self, emitted: list[tuple[int, np.ndarray]]) -> list[Frame]:
         out = []
-        for _, b_flat in emitted:  # emitted in order, one per waiting frame
+        for _, b_pose in emitted:  # emitted in order, one per waiting frame
             frame = self.waiting.popleft()
-            b_local = b_flat.reshape(len(self.bundle.joints), 3)
-            frame.b_pose = features.from_body_frame(b_local, frame.a_root, frame.a_heading)
+            frame.b_pose = b_pose
             out.append(frame)
         return out
 
     def process(self, frame: Frame) -> list[Frame]:
         if frame.a_pose is None or not np.isfinite(frame.a_pose).all():
-            out = self.flush()
-            self.previous_z = None
-            return out + [frame]
+            return self.flush() + [frame]
         self.waiting.append(frame)
-        return self._decided(self.online.push(self._features(frame)))
+        return self._decided(self.online.push(frame.a_pose))
 
     def flush(self) -> list[Frame]:
         return self._decided(self.online.flush())
