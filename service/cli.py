@@ -12,7 +12,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# The pipeline runs several numpy stages at once on worker threads; multi-threaded BLAS on top
+# of that oversubscribes the cores and is several times slower for its small matrices.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
 from pipeline.errors import InputError
 
