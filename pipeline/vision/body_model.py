@@ -230,13 +230,21 @@ def _combination_weights(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([np.ones_like(u), u, v * (1.0 - u), v * u])
 
 
+#: Rows per matrix product in :func:`_points`. Larger products make OpenBLAS start threads,
+#: which on a busy two-core machine costs ten times more than it saves.
+_ROWS_PER_PRODUCT = 4096
+
+
 def _points(basis: np.ndarray, weights: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Cone basis ``(2, P, S, 4)`` × weights ``(4, N)`` → points ``(2, P, S·N)``."""
     two, n, cones = basis.shape[:3]
     if out is None:
         out = np.empty((two, n, cones * weights.shape[1]))
-    # One 2-D product: far faster than a batched one over particles.
-    np.matmul(basis.reshape(-1, 4), weights, out=out.reshape(two * n * cones, weights.shape[1]))
+    # 2-D products (far faster than one batched over particles), in row blocks.
+    rows, flat_out = basis.reshape(-1, 4), out.reshape(two * n * cones, weights.shape[1])
+    for start in range(0, len(rows), _ROWS_PER_PRODUCT):
+        block = slice(start, start + _ROWS_PER_PRODUCT)
+        np.matmul(rows[block], weights, out=flat_out[block])
     return out
 
 
