@@ -102,7 +102,7 @@ def _frame_of(item: Any) -> int | None:
 async def run_graph(
     source: Iterable[Any],
     stages: list[Stage],
-    queue_size: int = 4,
+    queue_size: int | list[int] = 4,
     on_stats: Callable[[dict[str, StageStats]], None] | None = None,
     source_name: str = "ingest",
 ) -> dict[str, StageStats]:
@@ -113,7 +113,8 @@ async def run_graph(
     source : a (blocking) iterable of items, e.g. decoded frames; it is iterated on a worker
         thread, one item at a time, so decoding overlaps with the other stages.
     stages : applied in order; the last one is normally a sink that returns ``[]``.
-    queue_size : capacity of each queue between two workers (the back-pressure bound).
+    queue_size : capacity of each queue between two workers (the back-pressure bound), or one
+        capacity per queue: ``queue_size[i]`` is the capacity of the queue into ``stages[i]``.
     on_stats : called from the event loop after each item the last stage finishes.
 
     Returns the per-stage figures, keyed by stage name (the source as ``source_name``).
@@ -123,7 +124,10 @@ async def run_graph(
     if len(set(names)) != len(names):
         raise ValueError(f"stage names must be unique, got {names}")
     stats = {name: StageStats(name) for name in names}
-    queues = [asyncio.Queue(maxsize=queue_size) for _ in stages]
+    sizes = [queue_size] * len(stages) if isinstance(queue_size, int) else list(queue_size)
+    if len(sizes) != len(stages) or min(sizes, default=1) < 1:
+        raise ValueError(f"expected {len(stages)} queue sizes of at least 1, got {queue_size}")
+    queues = [asyncio.Queue(maxsize=size) for size in sizes]
     loop = asyncio.get_running_loop()
     # One thread per worker: each stage keeps its own state and runs in order; the executor
     # only lets blocking work leave the event loop.

@@ -137,13 +137,16 @@ class TrellisStage(Stage):
 
     :class:`pipeline.models.bundle.OnlineFriend` does the work (the same causal features and
     placement as offline generation). A frame without a tracked person ends the current
-    sequence (its frames are decided at once) and passes on with no friend.
+    sequence (its frames are decided at once) and passes on with no friend. Each decided
+    frame's record goes straight to the pose stream (file and subscribers), so clients get the
+    friend without waiting for the renderer.
     """
 
     name = "trellis"
 
-    def __init__(self, bundle, lag: int):
+    def __init__(self, bundle, lag: int, poses: "PoseOutput | None" = None):
         self.online = bundle.online(lag=lag)
+        self.poses = poses
         self.waiting: deque[Frame] = deque()  # frames in the trellis, not yet decided, in order
 
     def _decided(self, emitted: list[tuple[int, np.ndarray]]) -> list[Frame]:
@@ -154,36 +157,46 @@ class TrellisStage(Stage):
             out.append(frame)
         return out
 
+    def _publish(self, frames: list[Frame]) -> list[Frame]:
+        if self.poses is not None:
+            for frame in frames:
+                self.poses.publish(frame)
+        return frames
+
     def process(self, frame: Frame) -> list[Frame]:
         if frame.a_pose is None or not np.isfinite(frame.a_pose).all():
-            return self.flush() + [frame]
+            return self._publish(self._decided(self.online.flush()) + [frame])
         self.waiting.append(frame)
-        return self._decided(self.online.push(frame.a_pose))
+        return self._publish(self._decided(self.online.push(frame.a_pose)))
 
     def flush(self) -> list[Frame]:
-        return self._decided(self.online.flush())
+        return self._publish(self._decided(self.online.flush()))
+
+    def close(self) -> None:
+        if self.poses is not None:
+            self.poses.close()
 
 
-class PoseSink(Stage):
-    """Writes each frame's record to the pose stream file and publishes it to subscribers."""
+class PoseOutput:
+    """The pose stream of a run: each frame's record to the file and to subscribers.
 
-    name = "poses"
+    ``tracked`` (optional) tells how many frames the tracker has finished, to measure how far
+    behind the input the friend is published (``max_delay``, frames).
+    """
 
     def __init__(self, path: Path, stream: PoseStream | None, tracked: Callable[[], int] | None = None):
         self.writer = PoseStreamWriter(path)
         self.stream = stream
         self.tracked = tracked
-        #: the most frames the tracker had finished beyond a frame when its friend was published
         self.max_delay = 0
 
-    def process(self, frame: Frame) -> list[Frame]:
+    def publish(self, frame: Frame) -> None:
         record = frame_record(frame.index, frame.timestamp, frame.a_pose, frame.b_pose, frame.state, frame.confidence)
         self.writer.write(record)
         if self.stream is not None:
             self.stream.publish(record)
         if self.tracked is not None:
             self.max_delay = max(self.max_delay, self.tracked() - 1 - frame.index)
-        return [frame]
 
     def close(self) -> None:
         self.writer.close()
@@ -351,12 +364,11 @@ async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, opti
     subtractor = fit_background(video_path, size, options)
     stature = (bundle.info.get("stature") or {}).get("mean")
     tracker = TrackerStage(make_tracker(bundle, camera, options))
-    poses = PoseSink(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
+    poses = PoseOutput(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
     stages = [
         BackgroundStage(subtractor),
         tracker,
-        TrellisStage(bundle, options.lag),
-        poses,
+        TrellisStage(bundle, options.lag, poses),
         RenderStage(camera, stature, options.overlay_skeleton),
         EncodeSink(out_dir, info.fps, size),
     ]
@@ -365,7 +377,10 @@ async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, opti
             progress(stats["encode"].frames, {n: st.as_dict() for n, st in stats.items()})
 
     started = time.perf_counter()
-    stats = await run_graph(_frames(video_path, size, info.fps, options.max_frames), stages, queue_size=QUEUE_SIZE,
+    # The queue into the trellis holds one frame, so the tracker is never more than the
+    # trellis lag plus two frames ahead of the friend it publishes.
+    queue_sizes = [QUEUE_SIZE, QUEUE_SIZE, 1, QUEUE_SIZE, QUEUE_SIZE]
+    stats = await run_graph(_frames(video_path, size, info.fps, options.max_frames), stages, queue_size=queue_sizes,
                             on_stats=on_stats)
     elapsed = time.perf_counter() - started
     frames = stats["ingest"].frames

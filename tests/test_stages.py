@@ -82,7 +82,7 @@ def test_pipeline_writes_every_output_with_one_record_per_frame(bundle, clip, tm
 
     summary, received = asyncio.run(main())
     assert summary["frames"] == FRAMES
-    assert set(summary["stages"]) == {"ingest", "background", "tracker", "trellis", "poses", "render", "encode"}
+    assert set(summary["stages"]) == {"ingest", "background", "tracker", "trellis", "render", "encode"}
     assert all(s["frames"] == FRAMES for s in summary["stages"].values())
     assert summary["lag_frames"] == FAST["lag"]
     assert summary["friend_delay_frames_max"] <= FAST["lag"] + 2
@@ -144,9 +144,9 @@ def test_a_slow_sink_keeps_ingest_bounded(bundle, clip, tmp_path, monkeypatch):
     monkeypatch.setattr(TrackerStage, "process", counting_tracker)
     summary = asyncio.run(run_pipeline(clip["video"], bundle, tmp_path, options(clip)))
     assert summary["frames"] == FRAMES
-    # between the tracker and the sink: the frames the trellis holds (lag), four queues of
-    # QUEUE_SIZE, and one frame inside each of the five stages — however long the video
-    assert max(ahead) <= FAST["lag"] + 4 * QUEUE_SIZE + 5 < FRAMES
+    # between the tracker and the sink: the frames the trellis holds (lag), the one-frame queue
+    # into the trellis, two queues of QUEUE_SIZE, one frame inside each of the four stages
+    assert max(ahead) <= FAST["lag"] + 1 + 2 * QUEUE_SIZE + 4 < FRAMES
 
 
 def test_cancelling_mid_video_stops_and_leaves_valid_partial_outputs(bundle, clip, tmp_path, monkeypatch):
