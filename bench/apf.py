@@ -9,7 +9,8 @@ camera at 320×240 and 640×480, with a PCA (95 % energy) and a 20-state HMM tra
 - ``fps``: frames tracked per second after the first frame (``time.perf_counter`` over the
   whole ``step``: silhouette maps, prediction, 10 annealing layers, estimate), the faster of
   ``REPEATS`` identical runs (the machine is shared); ``init_s`` is the first frame (the
-  heading-sector search) on its own.
+  heading-sector search) on its own; ``cpu_fps`` counts this process's CPU time instead of
+  the wall clock (what the frame rate would be with the cores to itself).
 - ``baseline_fps``: the same tracker, same frames, with the likelihood evaluated one particle
   at a time by ``body_model.cost_reference`` (the straightforward loop over cones) — measured
   on ``BASELINE_FRAMES`` frames after the same first frame.
@@ -82,15 +83,16 @@ def run_case(size, pca, hmm, truth, stature):
     silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
     tracker = AnnealedParticleFilter(pca, hmm, camera, stature, n_layers=N_LAYERS, n_particles=N_PARTICLES,
                                      random_state=SEED)
-    fps, init_s = 0.0, np.inf
+    fps, cpu_fps, init_s = 0.0, 0.0, np.inf
     for _ in range(REPEATS):  # the same track each time (reset re-seeds); keep the fastest run
         tracker.reset()
         start = time.perf_counter()
         results = [tracker.step(silhouettes[0])]
         init_s = min(init_s, time.perf_counter() - start)
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         results += [tracker.step(s) for s in silhouettes[1:]]
         fps = max(fps, (len(silhouettes) - 1) / (time.perf_counter() - start))
+        cpu_fps = max(cpu_fps, (len(silhouettes) - 1) / (time.process_time() - cpu))
     error = np.linalg.norm(np.array([r.pose for r in results]) - truth, axis=-1).mean() * 1000
 
     tracker.reset()
@@ -119,7 +121,7 @@ def run_case(size, pca, hmm, truth, stature):
     single_us = (time.perf_counter() - start) / len(poses) * 1e6
     return {
         "size": f"{size[0]}x{size[1]}", "layers": N_LAYERS, "particles": N_PARTICLES,
-        "fps": round(fps, 1), "baseline_fps": round(baseline_fps, 2), "ratio": round(fps / baseline_fps, 1),
+        "fps": round(fps, 1), "cpu_fps": round(cpu_fps, 1), "baseline_fps": round(baseline_fps, 2), "ratio": round(fps / baseline_fps, 1),
         "init_s": round(init_s, 2), "likelihood_us": round(likelihood_us, 2), "reference_us": round(reference_us, 1),
         "single_us": round(single_us, 1),
         "mpjpe_mm": round(float(error), 1), "frames": len(silhouettes), "baseline_frames": BASELINE_FRAMES,
@@ -138,6 +140,7 @@ def main() -> None:
             "motion": "synthesize('handshake', takes=4, seed=0): train takes 0-2, track take 3 person A",
             "pca_components": int(pca.n_components_), "hmm_states": N_STATES, "stature_m": round(stature, 3),
             "working_width": 160, "survival_rate": 0.5, "seed": SEED,
+            "load_average_1min": round(os.getloadavg()[0], 2),
             "cpu_count": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version(),
             "numpy": np.__version__,
         },

@@ -344,18 +344,18 @@ class Observation:
             return cls(work, camera, blank, blank.copy(), np.zeros(blank.shape, np.intp), 0,
                        np.zeros(4), 1.0, n_pixels, None, None)
         mask8 = mask.view(np.uint8)
-        bbox = _person_box(mask8, min_blob)
+        small = mask8 * np.uint8(255)
+        if (width, height) != (camera.width, camera.height):
+            small = cv2.resize(small, (width, height), interpolation=cv2.INTER_AREA)
+        sx, sy = width / camera.width, height / camera.height
+        bbox = _person_box(mask, small, sx, sy, min_blob)
         lowest = mask[bbox[3], bbox[0]:bbox[2] + 1]
         bottom = np.array([bbox[0] + np.median(np.flatnonzero(lowest)), bbox[3]], dtype=float)
-        sx, sy = width / camera.width, height / camera.height
         # The box's edges lie half a pixel beyond the extreme pixel centres; a full-resolution
         # coordinate X is (X + 0.5) s - 0.5 at the working resolution.
         extent = np.array([bbox[0] * sx - 0.5, bbox[1] * sy - 0.5, (bbox[2] + 1) * sx - 0.5, (bbox[3] + 1) * sy - 0.5])
         person_height = (bbox[3] - bbox[1] + 1) * sy
 
-        small = mask8 * np.uint8(255)
-        if (width, height) != (camera.width, camera.height):
-            small = cv2.resize(small, (width, height), interpolation=cv2.INTER_AREA)
         fg = small >= 128
         if not fg.any():  # a person thinner than a working pixel: keep the most covered pixels
             fg = small >= small.max()
@@ -389,16 +389,26 @@ class Observation:
                    max(1.0, extent_cap * person_height), n_pixels, bbox, bottom)
 
 
-def _person_box(mask8: np.ndarray, min_blob: float) -> tuple[int, int, int, int]:
-    """Inclusive pixel box ``(x0, y0, x1, y1)`` of the blobs of ``mask8`` (uint8 0/1) holding at
-    least ``min_blob`` of the largest blob's area."""
-    count, _, stats, _ = cv2.connectedComponentsWithStats(mask8, connectivity=8)
+def _person_box(mask: np.ndarray, small: np.ndarray, sx: float, sy: float, min_blob: float) -> tuple[int, int, int, int]:
+    """Inclusive full-resolution box ``(x0, y0, x1, y1)`` of the person in ``mask`` ``(H, W)`` bool.
+
+    The blobs are found in ``small``, the mask at the working resolution (scale ``sx``,
+    ``sy``; nonzero where any foreground): those of at least ``min_blob`` of the largest
+    blob's area count. The box is then made exact from the full-resolution pixels inside it.
+    """
+    _, _, stats, _ = cv2.connectedComponentsWithStats((small > 0).view(np.uint8), connectivity=8)
     stats = stats[1:]
     keep = stats[stats[:, cv2.CC_STAT_AREA] >= min_blob * stats[:, cv2.CC_STAT_AREA].max()]
-    x0, y0 = keep[:, cv2.CC_STAT_LEFT], keep[:, cv2.CC_STAT_TOP]
-    x1 = x0 + keep[:, cv2.CC_STAT_WIDTH] - 1
-    y1 = y0 + keep[:, cv2.CC_STAT_HEIGHT] - 1
-    return int(x0.min()), int(y0.min()), int(x1.max()), int(y1.max())
+    left, top = keep[:, cv2.CC_STAT_LEFT].min(), keep[:, cv2.CC_STAT_TOP].min()
+    right = (keep[:, cv2.CC_STAT_LEFT] + keep[:, cv2.CC_STAT_WIDTH]).max()  # exclusive
+    bottom = (keep[:, cv2.CC_STAT_TOP] + keep[:, cv2.CC_STAT_HEIGHT]).max()
+    # Working pixel j covers full-resolution pixels floor(j / s) .. ceil((j + 1) / s) - 1.
+    x0, y0 = int(np.floor(left / sx)), int(np.floor(top / sy))
+    x1 = min(mask.shape[1], int(np.ceil(right / sx)))
+    y1 = min(mask.shape[0], int(np.ceil(bottom / sy)))
+    crop = mask[y0:y1, x0:x1]
+    rows, cols = np.flatnonzero(crop.any(axis=1)), np.flatnonzero(crop.any(axis=0))
+    return x0 + int(cols[0]), y0 + int(rows[0]), x0 + int(cols[-1]), y0 + int(rows[-1])
 
 
 def _pad(image: np.ndarray, value) -> np.ndarray:
