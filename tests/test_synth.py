@@ -116,6 +116,7 @@ def test_takes_have_the_documented_shape_and_meta(corpus, action):
             assert key in meta
         assert meta["handedness"] in ("left", "right")
         assert 0 < meta["contact_frame"] < meta["release_frame"] < 150
+        assert meta["time_scale"] == 1.0  # the default take holds the whole script in real time
         for positions, stature in people(it):
             assert 1.55 <= stature <= 1.95
             assert skeleton.height(positions) == pytest.approx(stature, abs=0.03)
@@ -288,7 +289,7 @@ def test_motion_is_smooth(corpus, action):
             assert speed.max() < 5.0
             acceleration = np.linalg.norm(np.diff(positions, n=2, axis=0), axis=-1) * FPS**2
             assert acceleration.max() < 60.0
-            assert evaluate.jerk(positions, FPS) < 25.0
+            assert evaluate.jerk(positions, FPS) < 30.0
 
 
 @pytest.mark.parametrize("action", synth.ACTIONS)

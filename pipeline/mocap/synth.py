@@ -187,7 +187,8 @@ def _handshake(rng: np.random.Generator):
     for actor in (a, b):
         shoulder = actor.to_world(actor.shoulder_offset(hand, contact) + [0.0, 0.0, actor.pelvis.settled(contact)[1]])
         dz = mz - shoulder[2]
-        lowest.append(shoulder[1] - np.sqrt((extension[actor] * actor.body.arm) ** 2 - dz**2 - (0.1 * actor.body.stature) ** 2))
+        drop = (extension[actor] * actor.body.arm) ** 2 - dz**2 - (0.1 * actor.body.stature) ** 2
+        lowest.append(shoulder[1] - np.sqrt(max(drop, 0.0)))
     my = max(rng.uniform(0.57, 0.61) * 0.5 * (a.body.stature + b.body.stature), max(lowest) + 0.01)
     grip = rng.uniform(0.008, 0.015)  # each wrist sits this far on its own side of the meeting point
     meeting = np.array([0.0, my, mz])
@@ -209,8 +210,10 @@ def _handshake(rng: np.random.Generator):
     starts = {a: t0 - rng.uniform(0.0, 0.1), b: t0 + delay}
     for actor in (a, b):
         lead = hand if rng.random() < 0.7 else other(hand)
-        actor.walk(approach[actor], lead, starts[actor], max(contact - starts[actor] + 0.05, 0.45),
-                   together=rng.random() < 0.35, lean=rng.uniform(0.0, 0.25) * approach[actor])
+        duration = max(contact - starts[actor] + 0.05, 0.45)
+        together = rng.random() < 0.35 and duration > 0.75  # two steps need the time
+        actor.walk(approach[actor], lead, starts[actor], duration, together=together,
+                   lean=rng.uniform(0.0, 0.25) * approach[actor])
     a.grip(hand, joined(a), t0, contact, release, letting_go)
     b.grip(hand, joined(b), t0 + delay, contact, release + rng.uniform(0.0, 0.06), letting_go)
     facts = {"handedness": hand, "pumps": pumps, "pump_period_s": round(period, 4), "b_reaction_delay_s": round(delay, 4)}
@@ -255,7 +258,7 @@ def _push(rng: np.random.Generator):
     shove = rng.uniform(0.03, 0.06) * hb
     b.pelvis.move([-shove, 0.0], contact, 0.35 * speed)
     foot = SIDES[int(rng.integers(2))]
-    step = rng.uniform(0.16, 0.24) * hb
+    step = rng.uniform(0.18, 0.26) * hb
     step_start = contact + rng.uniform(0.08, 0.15)
     step_time = rng.uniform(0.45, 0.55) * speed
     b.step(foot, [-step, 0.0], step_start, step_time, lift=0.035 * hb)
