@@ -34,3 +34,8 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
+
+# Regenerate the served OpenAPI document (a test fails when openapi.yaml and the app differ).
+.PHONY: openapi
+openapi: $(STAMP)
+	$(BIN)/python -c "from service.app import write_openapi; write_openapi('openapi.yaml')"

@@ -26,6 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.websockets import WebSocketDisconnect
 
 from pipeline.errors import InputError
+from pipeline.skeleton import N_JOINTS
 
 from . import __version__
 from .jobs import JobManager, QueueFull
@@ -37,7 +38,7 @@ from .schemas import (
 )
 from .settings import Settings
 from .store import JOB_STATES, JobRow, ModelRow, Store, new_id
-from .uploads import BodyLimit, FORM_OVERHEAD_BYTES, VideoRejected, check_video, error_body, save_upload
+from .uploads import BodyLimit, FORM_OVERHEAD_BYTES, VideoRejected, answer_early, check_video, error_body, save_upload
 
 log = logging.getLogger("vfriend.app")
 
@@ -50,9 +51,9 @@ video, and the tracked person's and the friend's 3D poses as a stream while the 
 
 **Errors** are always `{"error": {"code", "message", "field"?}}`.
 
-**Auth**: with `VFRIEND_API_KEY` set, every route but `/healthz` needs
-`Authorization: Bearer <key>`; WebSockets may pass `?token=<key>` instead (browsers cannot set
-headers on them).
+**Auth**: with `VFRIEND_API_KEY` set, every route needs `Authorization: Bearer <key>`
+(WebSockets may pass `?token=<key>` instead: browsers cannot set headers on them) — except
+`/healthz`, the viewer page (`/`, `/static/...`) and these docs.
 
 **WebSockets** (not describable in OpenAPI; both send binary msgpack messages):
 
@@ -116,12 +117,47 @@ def _bearer(headers) -> str | None:
     return header[7:].strip() if header[:7].lower() == "bearer " else None
 
 
-def require_api_key(request: Request) -> None:
-    if not key_matches(request.app.state.settings, _bearer(request.headers)):
-        raise ApiError(401, "unauthorized", "missing or wrong API key: send 'Authorization: Bearer <key>'")
+#: Paths open without the API key: liveness, the viewer page and its files, the API docs.
+OPEN_PATHS = ("/healthz", "/", "/docs", "/redoc", "/openapi.json")
+OPEN_PREFIXES = ("/static/",)
 
 
-Auth = Depends(require_api_key)
+class ApiKeyAuth:
+    """ASGI middleware: with an API key configured, 401 for requests and WebSockets without it.
+
+    HTTP requests send ``Authorization: Bearer <key>``; WebSockets may send ``?token=<key>``.
+    The check runs before the app reads a request body, so an unauthorised upload is never stored.
+    """
+
+    def __init__(self, app, settings: Settings):
+        self.app, self.settings = app, settings
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] not in ("http", "websocket") or self.settings.api_key is None:
+            return await self.app(scope, receive, send)
+        path = scope.get("path", "")
+        if path in OPEN_PATHS or path.startswith(OPEN_PREFIXES):
+            return await self.app(scope, receive, send)
+        headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope.get("headers") or []}
+        presented = _bearer(headers)
+        if presented is None and scope["type"] == "websocket":
+            from urllib.parse import parse_qs
+
+            presented = (parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token") or [None])[0]
+        if key_matches(self.settings, presented):
+            return await self.app(scope, receive, send)
+        body = error_body("unauthorized", "missing or wrong API key: send 'Authorization: Bearer <key>'"
+                                          + (" or ?token=<key>" if scope["type"] == "websocket" else ""))
+        if scope["type"] == "http":
+            return await answer_early(scope, receive, send, 401, body)
+        await receive()  # the websocket.connect message
+        if "websocket.http.response" in scope.get("extensions", {}):
+            data = json.dumps(body).encode()
+            await send({"type": "websocket.http.response.start", "status": 401,
+                        "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(data)).encode())]})
+            await send({"type": "websocket.http.response.body", "body": data})
+        else:
+            await send({"type": "websocket.close", "code": 4401, "reason": "missing or wrong API key"})
 StoreDep = Annotated[Store, Depends(get_store)]
 JobsDep = Annotated[JobManager, Depends(get_jobs)]
 RegistryDep = Annotated[ModelRegistry, Depends(get_registry)]
@@ -176,6 +212,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.live = LiveStats()
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes + FORM_OVERHEAD_BYTES)
+    app.add_middleware(ApiKeyAuth, settings=settings)  # added last, so it runs first
 
     # --- errors ------------------------------------------------------------------------------
     @app.exception_handler(ApiError)
@@ -190,8 +227,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):
         codes = {400: "bad_request", 404: "not_found", 405: "method_not_allowed", 413: "too_large"}
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:  # every method of the path, not only those of the first route matched
+            headers["Allow"] = ", ".join(_allowed_methods(request))
         return JSONResponse(error_body(codes.get(exc.status_code, "http_error"), str(exc.detail)), status_code=exc.status_code,
-                            headers=getattr(exc, "headers", None))
+                            headers=headers)
 
     @app.exception_handler(Exception)
     async def _internal_error(request: Request, exc: Exception):
@@ -204,7 +244,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """Liveness: the process answers. Never needs the API key."""
         return Health(status="ok")
 
-    @app.get("/readyz", response_model=Readiness, tags=["health"], dependencies=[Auth],
+    @app.get("/readyz", response_model=Readiness, tags=["health"],
              responses={**AUTH_ERRORS, 503: {"model": Readiness, "description": "built-in models are still being built (or failed)"}})
     async def readyz(registry: RegistryDep, jobs: JobsDep):
         """Readiness: 200 once every built-in model is trained and jobs can run, 503 before."""
@@ -213,7 +253,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         body = Readiness(ready=ready, models=models, queued_jobs=jobs.queued, running_jobs=jobs.running)
         return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
 
-    @app.get("/metrics", response_class=PlainTextResponse, tags=["health"], dependencies=[Auth], responses=AUTH_ERRORS)
+    @app.get("/metrics", response_class=PlainTextResponse, tags=["health"], responses={401: {
+        "description": "missing or wrong API key",
+        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}}}})
     async def metrics(store: StoreDep, jobs: JobsDep) -> str:
         """Prometheus text: jobs by state, frames processed, stage frames per second, live mode."""
         live: LiveStats = app.state.live
@@ -234,13 +276,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return "\n".join(lines) + "\n"
 
     # --- models ------------------------------------------------------------------------------
-    @app.get("/v1/models", response_model=ModelList, tags=["models"], dependencies=[Auth], responses=AUTH_ERRORS)
+    @app.get("/v1/models", response_model=ModelList, tags=["models"], responses=AUTH_ERRORS)
     async def list_models(store: StoreDep) -> ModelList:
         """Every model: the built-in ones first, then by creation time."""
         return ModelList(models=[_model_info(r) for r in await asyncio.to_thread(store.models)])
 
     @app.post(
-        "/v1/models", response_model=ModelInfo, status_code=202, tags=["models"], dependencies=[Auth],
+        "/v1/models", response_model=ModelInfo, status_code=202, tags=["models"],
         responses={**ERRORS, 413: {"model": ErrorResponse, "description": "upload over the size limit"},
                    415: {"model": ErrorResponse, "description": "neither JSON nor a multipart upload of .npz / .bvh files"}},
         openapi_extra={"requestBody": {"required": True, "content": {
@@ -305,7 +347,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError(422, "invalid_request", f"{field}: expected {low} to {high}, got {number}", field)
         return number
 
-    @app.get("/v1/models/{model_id}", response_model=ModelInfo, tags=["models"], dependencies=[Auth],
+    @app.get("/v1/models/{model_id}", response_model=ModelInfo, tags=["models"],
              responses={**ERRORS, **NOT_FOUND})
     async def get_model(model_id: str, store: StoreDep) -> ModelInfo:
         row = await asyncio.to_thread(store.model, model_id)
@@ -313,7 +355,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError(404, "not_found", f"no model '{model_id}'", "model_id")
         return _model_info(row)
 
-    @app.delete("/v1/models/{model_id}", status_code=204, tags=["models"], dependencies=[Auth],
+    @app.delete("/v1/models/{model_id}", status_code=204, tags=["models"],
                 responses={**ERRORS, **NOT_FOUND, 409: {"model": ErrorResponse, "description": "a built-in model"}})
     async def delete_model(model_id: str, store: StoreDep, registry: RegistryDep) -> Response:
         """Remove a model and its file (built-in models cannot be removed)."""
@@ -326,9 +368,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return Response(status_code=204)
 
     # --- jobs --------------------------------------------------------------------------------
-    @app.post("/v1/jobs", response_model=JobCreated, status_code=201, tags=["jobs"], dependencies=[Auth],
+    @app.post("/v1/jobs", response_model=JobCreated, status_code=201, tags=["jobs"],
               responses={**ERRORS, **NOT_FOUND,
                          409: {"model": ErrorResponse, "description": "the model is not ready"},
+                         422: {"model": ErrorResponse, "description": "a malformed field, a video that does not decode or is "
+                                                                       "over the duration / frame size limits, or a model "
+                                                                       "not of the 14-vertex body"},
                          413: {"model": ErrorResponse, "description": "upload over the size limit"},
                          415: {"model": ErrorResponse, "description": "not a video (empty, or no known container)"},
                          503: {"model": ErrorResponse, "description": "too many jobs are waiting"}})
@@ -348,6 +393,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError(404, "not_found", f"no model '{model}'", "model")
         if row.state != "ready":
             raise ApiError(409, "model_not_ready", f"model '{model}' is {row.state}" + (f": {row.error}" if row.error else ""), "model")
+        if row.meta.get("joints", N_JOINTS) != N_JOINTS:
+            raise ApiError(422, "unsuitable_model", f"model '{model}' is for {row.meta['joints']} joints; tracking video "
+                                                    f"needs a model of the canonical {N_JOINTS}-vertex body", "model")
         job_id = new_id()
         directory = jobs.job_dir(job_id)
         directory.mkdir(parents=True)
@@ -373,7 +421,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         base = f"/v1/jobs/{job_id}"
         return JobCreated(id=job_id, status_url=base, stream_url=f"{base}/stream", video_url=f"{base}/video")
 
-    @app.get("/v1/jobs", response_model=JobList, tags=["jobs"], dependencies=[Auth], responses=ERRORS)
+    @app.get("/v1/jobs", response_model=JobList, tags=["jobs"], responses=ERRORS)
     async def list_jobs(
         store: StoreDep,
         limit: Annotated[int, Query(ge=1, le=200)] = 50,
@@ -390,12 +438,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError(404, "not_found", f"no job '{job_id}'", "job_id")
         return job
 
-    @app.get("/v1/jobs/{job_id}", response_model=JobInfo, tags=["jobs"], dependencies=[Auth], responses={**ERRORS, **NOT_FOUND})
+    @app.get("/v1/jobs/{job_id}", response_model=JobInfo, tags=["jobs"], responses={**ERRORS, **NOT_FOUND})
     async def get_job(job_id: str, store: StoreDep) -> JobInfo:
         """State, progress, per-stage figures (live while it runs), the summary once done, the error if it failed."""
         return _job_info(await _job_or_404(store, job_id))
 
-    @app.get("/v1/jobs/{job_id}/video", tags=["jobs"], dependencies=[Auth], response_class=FileResponse,
+    @app.get("/v1/jobs/{job_id}/video", tags=["jobs"], response_class=FileResponse,
              responses={**ERRORS, **NOT_FOUND,
                         200: {"content": {"video/webm": {}, "video/mp4": {}}, "description": "the composited video"},
                         206: {"content": {"video/webm": {}, "video/mp4": {}}, "description": "part of it (HTTP Range)"},
@@ -410,7 +458,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise ApiError(409, "not_ready", f"job '{job_id}' is {job.state}: the video exists once it is done", "job_id")
         return FileResponse(path, media_type=f"video/{format}", filename=f"friend-{job_id}.{format}")
 
-    @app.get("/v1/jobs/{job_id}/poses", tags=["jobs"], dependencies=[Auth],
+    @app.get("/v1/jobs/{job_id}/poses", tags=["jobs"],
              responses={**ERRORS, **NOT_FOUND,
                         200: {"content": {"application/x-msgpack": {}, "application/json": {"schema": {
                             "type": "object", "properties": {"frames": {"type": "array", "items": {"type": "object"}},
@@ -431,7 +479,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return JSONResponse({"frames": frames, "summary": summary})
         return Response(await asyncio.to_thread(path.read_bytes), media_type="application/x-msgpack")
 
-    @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"], dependencies=[Auth], responses={**ERRORS, **NOT_FOUND})
+    @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"], responses={**ERRORS, **NOT_FOUND})
     async def delete_job(job_id: str, store: StoreDep, jobs: JobsDep) -> Response:
         """A queued or running job is cancelled: it stops, its files are removed, and it stays
         listed as ``cancelled``. A finished job is removed with its files."""
@@ -448,12 +496,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     found.setdefault(f"{Path(folder).name}-{path.name}", path)
         return found
 
-    @app.get("/v1/samples", response_model=SampleList, tags=["samples"], dependencies=[Auth], responses=AUTH_ERRORS)
+    @app.get("/v1/samples", response_model=SampleList, tags=["samples"], responses=AUTH_ERRORS)
     async def list_samples() -> SampleList:
         """Sample videos the server offers (the data dir's ``samples/`` and ``vfriend serve --samples DIR``)."""
         return SampleList(samples=[Sample(name=name, url=f"/v1/samples/{name}") for name in await asyncio.to_thread(_samples)])
 
-    @app.get("/v1/samples/{name}", tags=["samples"], dependencies=[Auth], response_class=FileResponse,
+    @app.get("/v1/samples/{name}", tags=["samples"], response_class=FileResponse,
              responses={**ERRORS, **NOT_FOUND, 200: {"content": {"video/mp4": {}}, "description": "the sample video"}})
     async def get_sample(name: str):
         path = (await asyncio.to_thread(_samples)).get(name)
@@ -471,14 +519,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await websocket.accept()
             await websocket.close(code=4000 + status, reason=message[:120])
 
-    def _ws_authorised(websocket: WebSocket) -> bool:
-        return key_matches(settings, _bearer(websocket.headers) or websocket.query_params.get("token"))
-
     @app.websocket("/v1/jobs/{job_id}/stream")
     async def stream_job(websocket: WebSocket, job_id: str):
         """One binary msgpack message per frame (from ``?from=N``), then a summary message, then close."""
-        if not _ws_authorised(websocket):
-            return await _refuse(websocket, 401, "unauthorized", "missing or wrong API key: send ?token=<key> or a Bearer header")
         raw = websocket.query_params.get("from", "0")
         if not raw.isdigit():
             return await _refuse(websocket, 422, "invalid_request", f"from: expected a frame number >= 0, got {raw[:20]!r}", "from")
@@ -498,8 +541,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.websocket("/v1/live")
     async def live(websocket: WebSocket):
         """Live mode: send msgpack ``{"jpeg": bytes}`` frames; each processed one is answered with the tracked and the friend's pose."""
-        if not _ws_authorised(websocket):
-            return await _refuse(websocket, 401, "unauthorized", "missing or wrong API key: send ?token=<key> or a Bearer header")
         params = websocket.query_params
         try:
             options = _live_options(params)
@@ -535,14 +576,58 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from .web import mount_web
 
     mount_web(app)
+    _document_security(app)
     return app
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """The methods the routes of the request's path answer (for a 405's ``Allow``)."""
+    from starlette.routing import Match
+
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        match, _ = route.matches(request.scope)
+        if match != Match.NONE and getattr(route, "methods", None):
+            methods |= set(route.methods)
+    return sorted(methods)
+
+
+def _document_security(app: FastAPI) -> None:
+    """Add the bearer scheme to the OpenAPI document: on every operation but the open ones."""
+    generate = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            spec = generate()
+            spec.setdefault("components", {})["securitySchemes"] = {"apiKey": {
+                "type": "http", "scheme": "bearer",
+                "description": "the server's VFRIEND_API_KEY (only when it is set; WebSockets may send ?token=<key>)"}}
+            for path, operations in spec.get("paths", {}).items():
+                for operation in operations.values():
+                    operation["security"] = [] if path in OPEN_PATHS else [{"apiKey": []}]
+        return app.openapi_schema
+
+    app.openapi = openapi
 
 
 def write_openapi(path: str | Path = "openapi.yaml") -> Path:
     """Write the served OpenAPI document as YAML (``make openapi``); returns the path."""
+    path = Path(path)
+    path.write_text(openapi_yaml())
+    return path
+
+
+def openapi_yaml() -> str:
+    """The served OpenAPI document as YAML text (multi-line descriptions as literal blocks)."""
     import yaml
 
+    class Dumper(yaml.SafeDumper):
+        pass
+
+    def string(dumper, value: str):
+        style = "|" if "\n" in value else None
+        return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
+
+    Dumper.add_representer(str, string)
     spec = create_app(Settings(data_dir=Path("unused-data-dir"))).openapi()
-    path = Path(path)
-    path.write_text(yaml.safe_dump(json.loads(json.dumps(spec)), sort_keys=False, allow_unicode=True, width=100))
-    return path
+    return yaml.dump(json.loads(json.dumps(spec)), Dumper=Dumper, sort_keys=False, allow_unicode=True, width=100)

@@ -276,10 +276,12 @@ class JobManager:
         finally:
             self._streams.pop(job_id, None)
 
-    @staticmethod
-    def _client_message(message: str, directory: Path) -> str:
-        """An error message without the service's own paths (``input.mp4``, not ``/data/jobs/<id>/input.mp4``)."""
-        return message.replace(str(directory.resolve()) + "/", "").replace(str(directory) + "/", "")
+    def _client_message(self, message: str, directory: Path) -> str:
+        """An error message without the service's own paths: ``input.mp4``, not ``/data/jobs/<id>/input.mp4``;
+        ``models/<id>.npz``, not ``/data/models/<id>.npz``."""
+        for prefix in (directory.resolve(), directory, self.settings.data_dir.resolve(), self.settings.data_dir):
+            message = message.replace(f"{prefix}/", "")
+        return message
 
     # --- streaming ----------------------------------------------------------------------------
     async def records(self, job_id: str, start: int = 0, poll_s: float = 0.2) -> AsyncIterator[dict]:

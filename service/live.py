@@ -176,7 +176,7 @@ async def serve_live(websocket: WebSocket, bundle, settings: Settings, options: 
             stats.add(frames=1)
             if closed:
                 break
-            await send({"type": "live", "seq": seq, **fields, "dropped": counts["dropped"]})
+            await send({**fields, "type": "live", "seq": seq, "dropped": counts["dropped"]})
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:

@@ -54,6 +54,28 @@ def error_body(code: str, message: str, field: str | None = None) -> dict:
     return {"error": detail}
 
 
+async def answer_early(scope, receive, send, status: int, body: dict) -> None:
+    """Answer an HTTP request with a JSON ``body`` without passing it on to the app.
+
+    A declared body is read and discarded first (up to :data:`DRAIN_LIMIT_BYTES`) so that an
+    ordinary HTTP client, which sends its whole body before reading the answer, sees the answer
+    instead of a reset connection.
+    """
+    declared = dict(scope.get("headers") or []).get(b"content-length", b"0")
+    to_drain = min(int(declared) if declared.isdigit() else 0, DRAIN_LIMIT_BYTES)
+    drained, more = 0, to_drain > 0
+    while more and drained < to_drain:
+        message = await receive()
+        if message["type"] != "http.request":
+            return  # the client went away
+        drained += len(message.get("body", b""))
+        more = message.get("more_body", False)
+    data = json.dumps(body).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(data)).encode())]})
+    await send({"type": "http.response.body", "body": data})
+
+
 class BodyLimit:
     """ASGI middleware: 413 for request bodies over ``max_bytes``.
 
@@ -66,28 +88,15 @@ class BodyLimit:
     def __init__(self, app, max_bytes: int):
         self.app, self.max_bytes = app, int(max_bytes)
 
-    def _message(self) -> str:
-        return f"the upload is larger than the limit of {self.max_bytes / 2**20:g} MB"
-
-    async def _answer_413(self, send) -> None:
-        body = json.dumps(error_body("too_large", self._message())).encode()
-        await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
-        await send({"type": "http.response.body", "body": body})
+    def _body(self) -> dict:
+        return error_body("too_large", f"the upload is larger than the limit of {self.max_bytes / 2**20:g} MB")
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         declared = dict(scope.get("headers") or []).get(b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
-            drained, more = 0, True
-            while more and drained < min(int(declared), DRAIN_LIMIT_BYTES):
-                message = await receive()
-                if message["type"] != "http.request":
-                    return
-                drained += len(message.get("body", b""))
-                more = message.get("more_body", False)
-            return await self._answer_413(send)
+            return await answer_early(scope, receive, send, 413, self._body())
 
         received = 0
         exceeded = False
@@ -100,7 +109,7 @@ class BodyLimit:
                 received += len(message.get("body", b""))
                 if received > self.max_bytes:
                     exceeded = True
-                    raise UploadTooLarge(self._message())
+                    raise UploadTooLarge(self._body()["error"]["message"])
             return message
 
         async def guarded_send(message):
@@ -108,7 +117,7 @@ class BodyLimit:
             if exceeded:  # the app failed on the cut body: answer 413 in its place
                 if message["type"] == "http.response.start" and not started:
                     started = True
-                    await self._answer_413(send)
+                    await answer_early({}, receive, send, 413, self._body())
                 return
             started = started or message["type"] == "http.response.start"
             await send(message)
@@ -117,7 +126,7 @@ class BodyLimit:
             await self.app(scope, counting_receive, guarded_send)
         except UploadTooLarge:
             if not started:
-                await self._answer_413(send)
+                await answer_early({}, receive, send, 413, self._body())
 
 
 async def save_upload(upload: UploadFile, target: Path) -> int:
@@ -176,7 +185,7 @@ def check_video(path: Path, settings: Settings) -> VideoInfo:
                                                        f"of {settings.max_duration_s:g} s")
         decoded = count_frames(path)
     except InputError as exc:
-        raise VideoRejected(422, "invalid_video", f"video: {container} file: {exc.problem}") from None
+        raise VideoRejected(422, "invalid_video", f"video: {exc.problem}") from None
     # The pipeline reads strictly: a file it would stop on is refused now, with the same tolerance.
     if abs(decoded - info.frames) > max(COUNT_SLACK_FRAMES, COUNT_TOLERANCE * info.frames):
         raise VideoRejected(422, "invalid_video", f"video: {decoded} frames decode but the header declares "

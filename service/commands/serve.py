@@ -13,11 +13,14 @@ GRACEFUL_SHUTDOWN_S = 5
 
 
 def serve(args) -> int:
+    import logging
+
     import uvicorn
 
     from service.app import create_app
     from service.settings import Settings, SettingsError
 
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s:     %(name)s: %(message)s")
     try:
         settings = Settings.from_env(args.data_dir)
     except SettingsError as exc:

@@ -20,7 +20,9 @@ import httpx
 import numpy as np
 import pytest
 
-from service_helpers import REPO, SERVER_ENV, Media, Server, render_clip, wait_until, write_video
+from pipeline.vision.video import VideoWriter
+
+from service_helpers import API_KEY, REPO, SERVER_ENV, Media, Server, render_clip, wait_until, write_video
 
 
 @pytest.fixture(scope="session")
@@ -36,11 +38,12 @@ def media(tmp_path_factory) -> Media:
     data = clip.read_bytes()
     truncated = root / "truncated.mp4"
     truncated.write_bytes(data[: len(data) // 2])
+    webm = write_video(root / "clip.webm", frames, 15.0).read_bytes()
+    truncated_webm = root / "truncated.webm"
+    truncated_webm.write_bytes(webm[: int(len(webm) * 0.6)])
     empty = root / "empty.mp4"
     empty.write_bytes(b"")
     zero_frames = root / "zero.mp4"
-    from pipeline.vision.video import VideoWriter
-
     VideoWriter(zero_frames, 15.0, (160, 120)).close()
     still = np.full((48, 64, 3), 128, np.uint8)
     too_long = write_video(root / "too-long.mp4", [still] * 42, 2.0)
@@ -54,7 +57,7 @@ def media(tmp_path_factory) -> Media:
     garbage_npz = root / "garbage.npz"
     garbage_npz.write_bytes(b"PK\x03\x04 definitely not a valid zip archive" * 10)
     return Media(clip=clip, clip_frames=len(frames), long_clip=long_clip, background=background, frames=frames,
-                 text_file=text_file, truncated=truncated, empty=empty, zero_frames=zero_frames, too_long=too_long,
+                 text_file=text_file, truncated=truncated, truncated_webm=truncated_webm, empty=empty, zero_frames=zero_frames, too_long=too_long,
                  too_large=too_large, big=big, npz=npz, garbage_npz=garbage_npz)
 
 
@@ -92,6 +95,15 @@ def server(shared) -> Server:
 def client(server):
     with server.client() as c:
         yield c
+
+
+@pytest.fixture(scope="session")
+def guarded(tmp_path_factory) -> Server:
+    """A server with auth on (``VFRIEND_API_KEY`` = :data:`service_helpers.API_KEY`) and no built-in models."""
+    server = Server(tmp_path_factory.mktemp("guarded") / "data", env={"VFRIEND_API_KEY": API_KEY, "VFRIEND_BUILTIN_MODELS": ""})
+    server.start()
+    yield server
+    server.stop()
 
 
 @pytest.fixture()

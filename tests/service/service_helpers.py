@@ -27,6 +27,9 @@ REPO = Path(__file__).resolve().parents[2]
 #: Tracker settings for test jobs: small, so a 45-frame clip runs in seconds on 2 cores.
 FAST = {"layers": "2", "particles": "32", "lag": "5"}
 
+#: The API key of the ``guarded`` server.
+API_KEY = "s3cret-key"
+
 #: Environment of the shared server.
 SERVER_ENV = {
     "VFRIEND_MAX_UPLOAD_MB": "1",
@@ -136,6 +139,7 @@ class Media:
     frames: np.ndarray  # (45, 120, 160, 3) the clip's frames (for live mode)
     text_file: Path  # a text file named .mp4
     truncated: Path  # the clip, cut in half
+    truncated_webm: Path  # the clip as WebM, cut at 60%
     empty: Path  # 0 bytes
     zero_frames: Path  # a container with no frames
     too_long: Path  # 21 s (2 fps) of a still image: over the shared server's 20 s limit
