@@ -7,6 +7,7 @@ import pytest
 
 from pipeline import skeleton
 from pipeline.errors import InputError
+from pipeline.mocap.synth import synthesize
 from pipeline.models import features
 from pipeline.models.hmm import GaussianHMM
 from pipeline.models.pca import PCA
@@ -107,6 +108,22 @@ def test_tracks_a_walk_on_the_spot(models, camera):
     assert all(r.confidence > 0.7 for r in results)
     assert all(r.pose.shape == (14, 3) and r.coefficients.shape == (pca.n_components_,) for r in results)
     assert all(0 <= r.state < hmm.n_states for r in results)
+
+
+@pytest.mark.slow
+def test_tracks_person_a_of_a_synthetic_handshake(camera):
+    # Models from three takes of person A, tracking the first two seconds of a fourth.
+    takes = synthesize("handshake", takes=4, seed=0)
+    local = [features.to_body_frame(t.a.positions)[0].reshape(len(t.a.positions), -1) for t in takes[:3]]
+    pca = PCA(0.95).fit(np.concatenate(local))
+    hmm = GaussianHMM(n_states=20, init="kmeans", random_state=0).fit(
+        pca.transform(np.concatenate(local)), lengths=[len(x) for x in local])
+    truth = takes[3].a.positions[:60]
+    stature = skeleton.height(truth)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, random_state=0)
+    results = tracker.track([project_silhouette(p, camera, stature) for p in truth])
+    error = per_frame_error(results, truth)
+    assert error.mean() < 80.0 and np.median(error) < 60.0, error.round()
 
 
 def test_a_small_filter_tracks_too(models, camera):
