@@ -11,7 +11,8 @@ from pipeline.mocap.synth import synthesize
 from pipeline.models import features
 from pipeline.models.hmm import GaussianHMM
 from pipeline.models.pca import PCA
-from pipeline.vision.apf import AnnealedParticleFilter, TrackResult, survival_beta, systematic_resample
+from pipeline.vision.apf import (AnnealedParticleFilter, TrackResult, stature_from_silhouette, survival_beta,
+                                 systematic_resample)
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette
 
@@ -162,6 +163,14 @@ def test_recovers_after_the_person_jumps(models, camera):
     recovered = 8 + tracker.recover_after + 1
     assert np.all(np.linalg.norm(roots[recovered:] - [0.7, 0.0], axis=1) < 0.3), roots.round(2)
     assert np.all(confidence[recovered:] > 0.7)  # ... and found again
+
+
+def test_stature_from_a_silhouette():
+    for size, root, height in (((320, 240), (0.3, -0.5), 1.62), ((640, 480), (-0.8, 0.6), 1.85)):
+        camera = Camera.default(*size)
+        pose = skeleton.rest_pose(height, root=root, heading=0.4)
+        assert stature_from_silhouette(project_silhouette(pose, camera, height), camera) == pytest.approx(height, rel=0.03)
+    assert np.isnan(stature_from_silhouette(np.zeros((240, 320), bool), Camera.default(320, 240)))
 
 
 def test_reset_reproduces_the_track(models, camera):

@@ -106,6 +106,26 @@ def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.nda
     return np.minimum(np.searchsorted(np.cumsum(weights), positions), n - 1)
 
 
+def stature_from_silhouette(silhouette: np.ndarray, camera: Camera) -> float:
+    """Height in metres of an upright person whose silhouette ``(H, W)`` bool the camera saw.
+
+    The bottom centre of the silhouette, back-projected onto the floor, is where the person
+    stands; the stature is the height above that point at which a vertical line projects to
+    the silhouette's top edge. NaN when the silhouette is empty. Take the median over frames
+    where the person stands upright and is fully in view.
+    """
+    obs = Observation.from_silhouette(silhouette, camera)
+    if obs.empty:
+        return float("nan")
+    foot = camera.back_project_floor(obs.bottom_centre)
+    top = obs.bbox[1] - 0.5  # the top edge of the topmost pixel row
+    # v(h) = fy (a + b h) / (c + d h) + cy for the point foot + (0, h, 0): solve v(h) = top.
+    a, c = camera.to_camera(foot)[1:]
+    b, d = camera.rotation[1:, 1]
+    dv = top - camera.cy
+    return float((camera.fy * a - dv * c) / (dv * d - camera.fy * b))
+
+
 def _stationary(transmat: np.ndarray) -> np.ndarray:
     """Stationary distribution of a Markov chain ``(S, S)``: the left eigenvector of eigenvalue 1."""
     values, vectors = np.linalg.eig(transmat.T)
@@ -140,6 +160,12 @@ class AnnealedParticleFilter:
         confidence below ``recover_below``.
     working_width : width of the likelihood's internal maps (see :class:`Observation`).
     body : a :class:`ConeBodyModel` to use instead of the default one of ``stature``.
+
+    Attributes
+    ----------
+    root, heading, coefficients, states, weights : the particles after the last frame:
+        ``(P, 2)``, ``(P,)``, ``(P, K)``, ``(P,)`` HMM states, ``(P,)`` final-layer weights.
+    likelihood : the :class:`Likelihood` the particles are weighed with.
     """
 
     def __init__(self, pca, hmm, camera: Camera, stature: float = 1.75, n_layers: int = 10,
