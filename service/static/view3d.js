@@ -50,7 +50,7 @@ export class View3D {
     // camera axes: forward f (eye -> target), right r, up u
     const f = [-ce * sa, -se, -ce * ca];
     const r = [ca, 0, -sa];
-    const u = [r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]].map(v => -v);
+    const u = [r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]];  // r × f: up
     const z = d[0] * f[0] + d[1] * f[1] + d[2] * f[2];
     const x = d[0] * r[0] + d[1] * r[1] + d[2] * r[2];
     const y = d[0] * u[0] + d[1] * u[1] + d[2] * u[2];
