@@ -133,6 +133,7 @@ class Actor:
         # Quiet standing: postural sway of the pelvis, small turns and nods, breathing.
         add_sway(self.pelvis, rng, rng.uniform(0.004, 0.008))
         add_sway(self.turn, rng, np.radians(rng.uniform(0.5, 1.5)))
+        add_sway(self.roll, rng, np.radians(rng.uniform(0.3, 0.8)))
         add_sway(self.nod, rng, np.radians(rng.uniform(1.0, 3.0)))
         self.pitch.oscillate(np.radians(rng.uniform(0.3, 0.6)), rng.uniform(0.2, 0.33), rng.uniform(0, 2 * np.pi))
         for side in SIDES:

@@ -262,6 +262,7 @@ def _push(rng: np.random.Generator):
     step_start = contact + rng.uniform(0.08, 0.15)
     step_time = rng.uniform(0.45, 0.55) * speed
     b.step(foot, [-step, 0.0], step_start, step_time, lift=0.035 * hb)
+    b.lowering.bump(rng.uniform(0.01, 0.02) * hb, step_start, 2.0 * step_time)  # absorbing the shove
     b.pelvis.move([-(0.5 * step - shove), 0.0], step_start, 0.9 * step_time)
     second = rng.uniform(0.6, 1.0) * step if rng.random() < 0.5 else 0.0
     if second:
@@ -304,6 +305,7 @@ def _push(rng: np.random.Generator):
     start = t0 - rng.uniform(0.05, 0.15)
     a.pelvis.move([approach, 0.0], start, contact - start)
     a.step(hand, [2.0 * (approach + follow_through - ahead), 0.0], start, contact - start + 0.1)
+    a.lowering.bump(rng.uniform(0.01, 0.02) * ha, contact - 0.2, 0.9 * speed)  # sinking into the lunge
     a.pelvis.move([follow_through, 0.0], contact, release - contact)
     a.pelvis.move([-0.5 * follow_through, 0.0], release + 0.1, 0.9 * speed)
     for side in SIDES:
