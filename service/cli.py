@@ -154,6 +154,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lag", type=_non_negative_int, default=10)
     p.add_argument("--layers", type=_positive_int, default=10)
     p.add_argument("--particles", type=_positive_int, default=256)
+    p.add_argument("--background-frames", type=_positive_int, default=None,
+                   help="learn the background from the first N frames (default: a robust median over the whole video)")
+    p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
+    p.add_argument("--max-frames", type=_positive_int, default=None, help="process only the first N frames")
+    p.add_argument("--overlay-skeleton", action="store_true", help="draw the tracked person's skeleton too")
     p.add_argument("--out", required=True)
     p = _command(sub, "demo", "service.commands.run:demo", "the main job on the built-in synthesiser")
     p.add_argument("--action", choices=("handshake", "push", "pull"), default="handshake")

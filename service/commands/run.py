@@ -53,8 +53,10 @@ def run(args) -> int:
 
     bundle = _load_bundle(args.model)
     info = probe(args.video)
-    options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera)
-    bar = ProgressBar(info.frames)
+    options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera,
+                              background_frames=args.background_frames, background_clip=args.background_clip,
+                              max_frames=args.max_frames, overlay_skeleton=args.overlay_skeleton)
+    bar = ProgressBar(min(info.frames, args.max_frames or info.frames))
     try:
         summary = asyncio.run(run_pipeline(args.video, bundle, args.out, options, progress=bar))
     finally:
