@@ -6,21 +6,28 @@ Training follows the paper's steps (§4.1), for ONE action:
    flattened to ``3J``), keeping 95% of the eigen-energy → ``pca_a``.
 2. **Single-person HMM** on those coefficients — the tracker's model of dynamics → ``hmm``.
    Its state count is chosen by BIC over 20, 25, ..., 40 (:func:`select_n_states`) unless given.
-3. **PCA of the two-person data** — both people in A's body frame. The dual HMM needs one
+3. **PCA of the two-person data** — both people in A's frame. The dual HMM needs one
    observation vector for A and a separate one for B, so the two-person vector ``[A, B]`` is
    reduced block by block: A's block by ``pca_a`` (the same data as step 1, so the same
-   directions), B's block (B via :func:`pipeline.models.features.relative_to` A, flattened)
-   by its own PCA → ``pca_b``. Each block keeps 95% of its energy, so the pair keeps at least
-   95% of the two-person energy; one PCA over the concatenated vector would mix A and B in
-   every component and leave no A-only observation for the dual HMM to be driven by.
+   directions), B's block (B in A's reference frame, flattened, see below) by its own PCA →
+   ``pca_b``. Each block keeps 95% of its energy, so the pair keeps at least 95% of the
+   two-person energy; one PCA over the concatenated vector would mix A and B in every
+   component and leave no A-only observation for the dual HMM to be driven by.
 4. **Dual HMM** on (A coefficients, B coefficients) → ``dual``: Baum–Welch on A from a random
    start, B's Gaussians from B's frames under A's state posteriors.
 5. **Trellis** over the training frames → generation: D4 compares the input's A features
-   (A's PCA coefficients, plus their frame-to-frame velocity when ``a_velocity``) with the
-   A frame paired with each candidate; the candidates' B frames are B in A's body frame.
+   (A's PCA coefficients, plus their frame-to-frame change when ``a_velocity``) with the A
+   frame paired with each candidate; the candidates' B frames are B in A's reference frame.
 
-Generation places the friend back in the world with A's root and heading per frame, so the
-friend stands, turns and walks with the real person exactly as the training partner did.
+B is expressed in A's *reference frame*: A's root and A's heading low-passed over about a
+second (:func:`smooth_heading`), rather than A's instantaneous shoulder line, which turns by
+10-30 degrees as A reaches out (and jitters with a depth sensor) and would swing B about at a
+metre's distance. Where each training pair happened to stand, and how tall each partner was,
+is not told by A's motion, so B's frames are normalised to the action's typical standing
+offset and (canonical body) stature (:class:`TrainingParameters`). These choices, and the
+trellis weights, were chosen by cross-validation on training data (docs/models.md).
+
+Generation places the friend back in the world with A's root and reference heading per frame.
 
 The bundle file is one ``.npz`` loaded with ``allow_pickle=False``: the models' arrays (their
 ``to_arrays``), the training frames, and a JSON metadata string ``meta.json`` (format name,
@@ -34,6 +41,7 @@ import io
 import json
 import time
 import zipfile
+import zlib
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -71,10 +79,6 @@ class TrainingParameters:
         that defines the frame B is expressed and placed in (0: A's raw per-frame heading).
     normalise_placement : replace each training take's mean standing offset of B (in A's
         frame) by the action's mean, keeping the motion about it.
-    b_prior_weight : weight of the dual HMM's expectation of B in the trellis's match (0: off).
-        Each trellis row is matched on A's features *and* on its B frame against the B the
-        dual HMM expects given A's frames so far (forward-filtered state posteriors times B's
-        state means); the weight scales that block of the Mahalanobis distance D4.
     normalise_stature : scale each training take's B about its feet to the action's mean
         stature of B (joint sets with head and ankles only; others are left as they are).
     n_candidates, continuity_weight, velocity_weight, timeline_weight, blend_frames : the
@@ -88,12 +92,11 @@ class TrainingParameters:
     heading_smoothing_s: float = 1.0
     normalise_placement: bool = True
     normalise_stature: bool = True
-    b_prior_weight: float = 0.0
     n_candidates: int = 32
     continuity_weight: float = 1.0
     velocity_weight: float = 1.0
-    timeline_weight: float = 1.0
-    blend_frames: int = 4
+    timeline_weight: float = 3.0
+    blend_frames: int = 8
 
     def trellis(self, method: str) -> TrellisGenerator:
         return TrellisGenerator(
@@ -205,38 +208,14 @@ class ModelBundle:
                                  self.parameters.heading_smoothing_s)
         return root, heading
 
-    def expected_b(self, z_a: np.ndarray) -> np.ndarray:
-        """The dual HMM's expectation of B's PCA coefficients given A's frames so far:
-        ``(T, Ka)`` → ``(T, Kb)`` (forward-filtered posteriors times B's state means)."""
-        filt = self.dual.hmm_a_.filter()
-        posteriors = np.stack([filt.update(z) for z in z_a])
-        return posteriors @ self.dual.means_b_
-
-    def trellis_inputs(self, a_local: np.ndarray) -> np.ndarray:
-        """What the trellis matches an input take by: body-frame poses ``(T, J, 3)`` → ``(T, Dx)``."""
-        x = self.a_features(a_local)
-        if self.parameters.b_prior_weight > 0:
-            x = np.hstack([x, self.expected_b(self.a_coefficients(a_local))])
-        return x
-
     def generator(self, method: str = "viterbi") -> TrellisGenerator:
         """The trellis over the training frames for ``method`` (built once, then reused)."""
         if method not in METHODS:
             raise InputError("method", f"expected one of {METHODS}, got {method!r}")
         if method not in self._generators:
             n = len(self.a_poses)
-            rows = self.a_features(self.a_poses, self.lengths)
-            covariance = None
-            weight = self.parameters.b_prior_weight
-            if weight > 0:
-                z_b = self.pca_b.transform(self.b_poses.reshape(n, -1))
-                n_a = rows.shape[1]
-                rows = np.hstack([rows, z_b])
-                # Weighting the B block by w in the Mahalanobis distance = its covariance over w².
-                scale = np.concatenate([np.ones(n_a), np.full(z_b.shape[1], 1.0 / weight)])
-                covariance = np.cov(rows, rowvar=False) * np.outer(scale, scale)
             self._generators[method] = self.parameters.trellis(method).fit(
-                rows, self.b_poses.reshape(n, -1), self.lengths, a_covariance=covariance)
+                self.a_features(self.a_poses, self.lengths), self.b_poses.reshape(n, -1), self.lengths)
         return self._generators[method]
 
     # ------------------------------------------------------------------ generation
@@ -275,7 +254,7 @@ class ModelBundle:
             emitted = [b for pose in a for _, b in online.push(pose)] + [b for _, b in online.flush()]
             return np.stack(emitted)
         a_local = features.to_body_frame(a, self.joints)[0]
-        return self._place(self.generator(method).generate(self.trellis_inputs(a_local)), a)
+        return self._place(self.generator(method).generate(self.a_features(a_local)), a)
 
     def nearest_neighbour(self, a_motion) -> np.ndarray:
         """Baseline: per frame, B's training frame paired with the nearest A pose (Mahalanobis
@@ -348,7 +327,7 @@ class ModelBundle:
         try:
             with np.load(path, allow_pickle=False) as npz:
                 arrays = {key: npz[key] for key in npz.files}
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
+        except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, KeyError) as exc:
             raise InputError(path, f"not a readable model bundle (.npz): {exc}") from None
         if "meta.json" not in arrays:
             raise InputError(path, "not a model bundle: no meta.json metadata")
@@ -415,7 +394,6 @@ class OnlineFriend:
     def reset(self) -> None:
         """Forget the stream; the next :meth:`push` is frame 0."""
         self._trellis.reset()
-        self._filter = self.bundle.dual.hmm_a_.filter() if self.bundle.parameters.b_prior_weight > 0 else None
         self._previous_z: np.ndarray | None = None
         self._previous_raw: float | None = None
         self._unwrapped = 0.0
@@ -435,8 +413,6 @@ class OnlineFriend:
             x = np.concatenate([z, velocity])
         else:
             x = z
-        if self._filter is not None:
-            x = np.concatenate([x, self._filter.update(z) @ bundle.dual.means_b_])
         raw = float(raw[0])
         if self._previous_raw is None:
             self._unwrapped = self._smoothed = raw

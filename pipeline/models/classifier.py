@@ -20,10 +20,10 @@ k-means start); a sequence gets the action whose model gives it the highest log-
 frame. The HMMs model how the pair's arms move together, so a B that does the wrong thing, or
 the right thing at the wrong time, lowers the score.
 
-Choices measured by leave-one-pair-out cross-validation on the real hhi-butepage pairs (32
-takes, 4 actions; see docs/models.md): whole-body poses without velocities named 11–18 of 32
-takes correctly, arm poses with velocities 24–29 of 32 depending on the seed, with 3 states
-and 6 components the best of the settings tried.
+Choices measured by cross-validation (leave one pair out on the 32 real hhi-butepage takes
+of 4 actions; leave one take out on 4 synthesised takes of each of 3 actions; see
+docs/models.md): whole-body poses without velocities named 11-18 of the 32 real takes; arm
+poses with velocities 26-28 of 32 and 11-12 of 12, with 4 states and 8 components chosen.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class ActionClassifier:
     models_ : ``{label: GaussianHMM}``.
     """
 
-    def __init__(self, n_states: int = 3, covariance_type: str = "full", max_components: int = 6,
+    def __init__(self, n_states: int = 4, covariance_type: str = "full", max_components: int = 8,
                  n_iter: int = 30, random_state=0):
         self.n_states = n_states
         self.covariance_type = covariance_type

@@ -1,0 +1,164 @@
+"""The generation evaluation: report keys, figures that make sense, folds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.errors import InputError
+from pipeline.evaluate import mpjpe
+from pipeline.generation import METHODS, cross_validate, evaluate_generation, group_of, summarise, train_models
+from pipeline.mocap.synth import ACTIONS, synthesize
+from pipeline.models.bundle import TrainingParameters
+from pipeline.motion import Interaction
+
+FAST = TrainingParameters(n_iter=10)
+METRICS = {"mpjpe_mm", "contact_error_mm", "contact_abs_error_mm", "jerk_ratio", "recognised"}
+
+
+def _takes(seed: int, takes: int, frames: int = 60):
+    return [t for action in ACTIONS for t in synthesize(action, takes=takes, seed=seed, frames=frames)]
+
+
+@pytest.fixture(scope="module")
+def train():
+    return _takes(seed=0, takes=3)
+
+
+@pytest.fixture(scope="module")
+def test():
+    return _takes(seed=500, takes=1)
+
+
+@pytest.fixture(scope="module")
+def result(train, test):
+    return evaluate_generation(train, test, seed=0, n_states=4, lag=5, parameters=FAST)
+
+
+def _check_report(report, takes):
+    assert set(report) == {"takes", "frames", "real", "methods"}
+    assert report["takes"] == len(takes) and report["frames"] == sum(t.frames for t in takes)
+    assert set(report["real"]) == {"recognised"}
+    assert set(report["methods"]) == set(METHODS)
+    for figures in report["methods"].values():
+        assert set(figures) == METRICS
+        assert figures["mpjpe_mm"] > 0 and figures["jerk_ratio"] > 0
+        assert 0.0 <= figures["recognised"] <= 1.0
+
+
+def test_report_keys(result, test):
+    assert set(result) == {"actions", "overall", "parameters"}
+    assert set(result["actions"]) == set(ACTIONS)
+    _check_report(result["overall"], test)
+    for action, report in result["actions"].items():
+        _check_report(report, [t for t in test if t.label == action])
+    assert result["parameters"]["n_states"] == 4 and result["parameters"]["lag"] == 5
+
+
+def test_real_partners_are_recognised(result):
+    assert result["overall"]["real"]["recognised"] >= 2 / 3
+
+
+def test_trellis_beats_a_random_partner(train, test):
+    """The trellis's friend is far closer to the real partner than random training frames."""
+    models = train_models(train, n_states=4, parameters=FAST)
+    rng = np.random.default_rng(0)
+    for take in test:
+        bundle = models[take.label]
+        a = take.a.positions
+        random = bundle._place(bundle.b_poses[rng.integers(0, len(bundle.b_poses), size=len(a))], a)
+        assert mpjpe(bundle.generate(a), take.b.positions) < 0.8 * mpjpe(random, take.b.positions)
+
+
+def test_overall_is_the_frame_weighted_mean(result):
+    overall = result["overall"]["methods"]["trellis_viterbi"]["mpjpe_mm"]
+    per_action = [(r["methods"]["trellis_viterbi"]["mpjpe_mm"], r["frames"]) for r in result["actions"].values()]
+    assert overall == pytest.approx(np.average([m for m, _ in per_action], weights=[n for _, n in per_action]))
+
+
+def test_no_contact_figure_without_contact(train):
+    """An action without contact (waving, say) reports no contact error."""
+    def as_waving(takes):
+        return [Interaction(t.a, t.b, "waving", t.name, dict(t.meta)) for t in takes]
+    train = as_waving([t for t in train if t.label == "handshake"]) + [t for t in train if t.label == "push"]
+    test = as_waving(synthesize("handshake", takes=1, seed=9, frames=60))
+    result = evaluate_generation(train, test, n_states=3, lag=3, parameters=FAST)
+    for figures in result["overall"]["methods"].values():
+        assert figures["contact_error_mm"] is None and figures["contact_abs_error_mm"] is None
+
+
+def test_one_action_means_no_classifier():
+    train = synthesize("pull", takes=2, seed=0, frames=50)
+    test = synthesize("pull", takes=1, seed=3, frames=50)
+    report = evaluate_generation(train, test, n_states=3, lag=3, parameters=FAST)["overall"]
+    assert report["real"]["recognised"] is None
+    assert all(m["recognised"] is None for m in report["methods"].values())
+    assert report["methods"]["trellis_viterbi"]["contact_error_mm"] is not None
+
+
+def test_untrained_action_is_refused(train):
+    with pytest.raises(InputError, match="no training takes"):
+        evaluate_generation([t for t in train if t.label != "pull"], synthesize("pull", takes=1, seed=3, frames=50),
+                            n_states=3, parameters=FAST)
+
+
+def test_summarise_signed_contact_error():
+    record = {"label": "push", "frames": 10, "real": {"jerk": 2.0, "recognised": True},
+              "methods": {"trellis_viterbi": {"mpjpe": 0.1, "contact": 0.05, "jerk": 4.0, "recognised": False}}}
+    other = {**record, "methods": {"trellis_viterbi": {"mpjpe": 0.3, "contact": -0.01, "jerk": 2.0, "recognised": True}}}
+    figures = summarise([record, other])["methods"]["trellis_viterbi"]
+    assert figures["mpjpe_mm"] == pytest.approx(200.0)
+    assert figures["contact_error_mm"] == pytest.approx(20.0)
+    assert figures["contact_abs_error_mm"] == pytest.approx(30.0)
+    assert figures["jerk_ratio"] == pytest.approx(1.5)
+    assert figures["recognised"] == 0.5
+
+
+def test_groups():
+    take = synthesize("push", takes=2, seed=4, frames=30)[1]
+    assert group_of(take) == "seed 4 take 1"
+    paired = Interaction(take.a, take.b, "shaking", "x", {"pair": 3, "rec": 1})
+    assert group_of(paired) == 3
+
+
+def test_leave_one_out_folds():
+    data = [t for action in ("handshake", "push") for t in synthesize(action, takes=3, seed=0, frames=50)]
+    result = cross_validate(data, seed=0, n_states=3, lag=3, parameters=FAST)
+    assert [f["held_out"] for f in result["folds"]] == [f"seed 0 take {k}" for k in range(3)]
+    assert all(f["takes"] == 2 for f in result["folds"])
+    assert result["overall"]["takes"] == len(data)
+    assert result["parameters"]["folds"] == "leave-one-pair-out"
+    with pytest.raises(InputError, match="folds"):
+        cross_validate(data, folds="k-fold")
+    with pytest.raises(InputError, match="two"):
+        cross_validate(data[:1], n_states=3, parameters=FAST)
+
+
+@pytest.mark.slow
+def test_synthesised_targets():
+    """Handshake, push, pull: train seed 0, test seed 1000 (4 takes each, default length and states)."""
+    train = _takes(seed=0, takes=4, frames=150)
+    test = _takes(seed=1000, takes=4, frames=150)
+    methods = evaluate_generation(train, test, seed=0)["overall"]["methods"]
+    viterbi = methods["trellis_viterbi"]["mpjpe_mm"]
+    assert viterbi < methods["nearest_neighbour"]["mpjpe_mm"]
+    assert viterbi < methods["state_mean"]["mpjpe_mm"]
+    assert abs(methods["online_viterbi"]["mpjpe_mm"] - viterbi) <= 0.05 * viterbi
+
+
+@pytest.mark.slow
+@pytest.mark.needs_shared_data
+def test_real_pairs_targets(shared_data):
+    """hhi-butepage, all four actions: train on pairs 1-3, test on pair 4."""
+    from pipeline.mocap.sources import load_interactions_from
+
+    folder = str(shared_data / "hhi-butepage")
+    train = load_interactions_from([folder], pairs=[1, 2, 3])
+    test = load_interactions_from([folder], pairs=[4])
+    result = evaluate_generation(train, test, seed=0, n_states=20)
+    methods = result["overall"]["methods"]
+    viterbi = methods["trellis_viterbi"]["mpjpe_mm"]
+    assert viterbi < methods["nearest_neighbour"]["mpjpe_mm"]
+    assert viterbi < methods["state_mean"]["mpjpe_mm"]
+    assert abs(methods["online_viterbi"]["mpjpe_mm"] - viterbi) <= 0.05 * viterbi
+    assert result["actions"]["waving"]["methods"]["trellis_viterbi"]["contact_error_mm"] is None
