@@ -16,8 +16,9 @@ info:
 
     - `WS /v1/jobs/{job_id}/stream[?from=N]` — one message per frame, in order, from frame
       position `N` (default 0): `{"type": "frame", "frame", "timestamp", "a_pose", "b_pose",
-      "state", "confidence", "sent_at"}` (poses: 14 × [x, y, z] metres, world, y up, or null;
-      `sent_at`: the server's Unix time when it sent the message), then one
+      "state", "confidence", "published_at"?, "sent_at"}` (poses: 14 × [x, y, z] metres, world,
+      y up, or null; `published_at`: the server's Unix time when the pipeline produced the frame,
+      on frames streamed live; `sent_at`: when the server sent the message), then one
       `{"type": "summary", "state", ...}` and a normal close. A late or reconnecting client gets
       every frame from `N` on, none lost or repeated; many clients may watch one job. Refused
       with HTTP 401 / 404 / 422 before the upgrade (error body as above).

@@ -108,6 +108,15 @@ async def run_on_own_loop(make_coroutine: Callable[[], Coroutine], name: str):
         raise
 
 
+class TimedPoseStream(PoseStream):
+    """A pose stream whose in-memory records carry ``published_at``: the server's Unix time when
+    the pipeline published the frame (the file keeps the pipeline's record as it is). WebSocket
+    clients compare it with their receive time for the pipeline-to-client latency."""
+
+    def publish(self, record: dict) -> None:
+        super().publish({**record, "published_at": time.time()})
+
+
 class JobManager:
     """Runs jobs, ``settings.concurrency`` at a time, and serves their pose streams.
 
@@ -240,7 +249,7 @@ class JobManager:
 
         job = self.store.job(job_id)
         directory = self.job_dir(job_id)
-        stream = PoseStream(loop=asyncio.get_running_loop())
+        stream = TimedPoseStream(loop=asyncio.get_running_loop())
         self._streams[job_id] = stream
         try:
             bundle = await asyncio.to_thread(self.registry.load, job.model_id)

@@ -10,6 +10,9 @@ import pytest
 import websockets
 from service_helpers import API_KEY as KEY
 
+#: Every test here talks to a real server (the shared one starts in ~15 s: it trains the built-in models).
+pytestmark = pytest.mark.slow
+
 
 def _ws_status(url: str, **connect) -> int:
     async def status() -> int:

@@ -6,6 +6,9 @@ import httpx
 import pytest
 from service_helpers import upload
 
+#: Every test here talks to a real server (the shared one starts in ~15 s: it trains the built-in models).
+pytestmark = pytest.mark.slow
+
 
 def _assert_error(response: httpx.Response, status: int, code: str | None = None, field: str | None = None) -> dict:
     assert response.status_code == status, response.text

@@ -63,8 +63,9 @@ def test_upload_stream_download(server, client, media):
     assert as_json.headers["content-type"] == "application/json"
     body = as_json.json()
     assert body["frames"] == stored[:-1] and body["summary"]["frames"] == media.clip_frames
-    # the stream carried exactly the pipeline's records (plus the time each was sent)
-    assert [{k: v for k, v in r.items() if k != "sent_at"} for r in records] == stored[:-1]
+    # the stream carried exactly the pipeline's records (plus the times each was produced and sent)
+    assert [{k: v for k, v in r.items() if k not in ("sent_at", "published_at")} for r in records] == stored[:-1]
+    assert all(r.get("published_at", r["sent_at"]) <= r["sent_at"] for r in records)
 
     listed = client.get("/v1/jobs", params={"limit": 200}).json()
     assert job["id"] in [j["id"] for j in listed["jobs"]]

@@ -5,6 +5,9 @@ from __future__ import annotations
 import pytest
 from service_helpers import upload, wait_job, wait_model
 
+#: Every test here talks to a real server (the shared one starts in ~15 s: it trains the built-in models).
+pytestmark = pytest.mark.slow
+
 
 def test_readyz_is_503_until_the_builtin_models_are_built(shared, client):
     assert shared.first_readyz == 503, "a fresh data dir starts with the built-in models still training"
@@ -66,7 +69,6 @@ def test_bad_model_requests(client):
     assert client.get("/v1/models/no-such-model").status_code == 404
 
 
-@pytest.mark.slow
 def test_native_npz_upload_trains_and_runs_a_job(server, client, media):
     with open(media.npz, "rb") as f:
         response = client.post("/v1/models", data={"name": "my push takes", "n_states": "10"},

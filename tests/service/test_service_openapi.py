@@ -25,6 +25,7 @@ def _plain(value):
     return json.loads(json.dumps(value))
 
 
+@pytest.mark.slow
 def test_served_spec_matches_the_file(client):
     assert client.get("/openapi.json").json() == yaml.safe_load((REPO / "openapi.yaml").read_text())
 
