@@ -25,6 +25,7 @@ import logging
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.errors import InputError
@@ -36,6 +37,26 @@ log = logging.getLogger("vfriend.models")
 
 BUILTIN_SEED = 0
 BUILTIN_TAKES = 4
+
+
+@dataclass
+class Training:
+    """One training to run.
+
+    model_id : the row it fills in. action : the action to train (None: the data's only one).
+    synth_takes : train on this many synthesised takes of ``action``; None: on ``uploads``.
+    uploads : ``(saved path, client's file name)`` of uploaded motion files (removed afterwards).
+    seed : seed of the synthesiser and the HMMs. n_states : HMM states (None: by BIC).
+    recipe : for a built-in model, the recipe its cache entry records.
+    """
+
+    model_id: str
+    action: str | None
+    seed: int
+    n_states: int | None
+    synth_takes: int | None = None
+    uploads: list[tuple[Path, str]] = field(default_factory=list)
+    recipe: dict | None = None
 
 
 class ModelNotReady(RuntimeError):
@@ -94,7 +115,7 @@ class ModelRegistry:
         self._cache: OrderedDict[str, object] = OrderedDict()
         self._cache_lock = threading.Lock()
         self._cache_size = cache_size
-        self._queue: asyncio.Queue[tuple] = asyncio.Queue()
+        self._queue: asyncio.Queue[Training] = asyncio.Queue()
         self._worker: asyncio.Task | None = None
 
     def path(self, model_id: str) -> Path:
@@ -116,25 +137,23 @@ class ModelRegistry:
         """Tidy what a previous process left, reuse cached built-ins, queue the missing ones."""
         self.settings.models_dir.mkdir(parents=True, exist_ok=True)
         self.store.mark_training_failed()
-        builtins = {builtin_id(a): a for a in self.settings.builtin_models}
         self._remove_orphan_files()
         self._worker = asyncio.create_task(self._train_worker(), name="model-trainer")
-        for model_id, action in builtins.items():
-            recipe = self.builtin_recipe(action)
+        for action in self.settings.builtin_models:
+            model_id, recipe = builtin_id(action), self.builtin_recipe(action)
             row = self.store.model(model_id)
-            cached = self._cached_recipe(model_id) == recipe and self.path(model_id).is_file()
-            if cached:
+            cached = self._cache_entry(model_id)
+            if cached.get("recipe") == recipe and self.path(model_id).is_file():
                 if row is None:
-                    self.store.add_model(model_id, f"{action} (synthesised)", action, f"synth:{action}", builtin=True, meta=recipe)
+                    self.store.add_model(model_id, f"{action} (synthesised)", action, f"synth:{action}", builtin=True)
                 if row is None or row.state != "ready":
-                    self.store.update_model(model_id, state="ready", error=None, action=action,
-                                            meta={**recipe, **self._cached_meta(model_id)})
+                    self.store.update_model(model_id, state="ready", error=None, action=action, meta=cached.get("meta") or recipe)
                 continue
             if row is not None:
                 self.store.delete_model(model_id)
             self.store.add_model(model_id, f"{action} (synthesised)", action, f"synth:{action}", builtin=True, meta=recipe)
-            self._queue.put_nowait((model_id, f"synth:{action}", action, recipe["takes"], recipe["seed"],
-                                    self.settings.builtin_states, [], recipe))
+            self._queue.put_nowait(Training(model_id, action, BUILTIN_SEED, self.settings.builtin_states,
+                                            synth_takes=BUILTIN_TAKES, recipe=recipe))
 
     async def stop(self) -> None:
         if self._worker is not None:
@@ -142,34 +161,22 @@ class ModelRegistry:
             await asyncio.gather(self._worker, return_exceptions=True)
 
     def _remove_orphan_files(self) -> None:
-        """Model files with no row, and temporary files of trainings that never finished."""
-        known = {row.id for row in self.store.models()}
+        """Half-written model files, and model files of no model (cached built-ins are kept: start() reuses them)."""
+        known = {row.id for row in self.store.models()} | {builtin_id(a) for a in self.settings.builtin_models}
         for path in self.settings.models_dir.iterdir():
-            model_id = path.name.split(".", 1)[0]
-            if ".partial" in path.name or (model_id not in known and path.suffix in (".npz", ".json")):
-                if model_id in {builtin_id(a) for a in self.settings.builtin_models} and ".partial" not in path.name:
-                    continue  # a cached built-in whose row is gone is reused by start()
+            if ".partial" in path.name or path.name.split(".", 1)[0] not in known:
                 path.unlink(missing_ok=True)
         for row in self.store.models():
             if row.state == "ready" and not self.path(row.id).is_file():
                 self.store.update_model(row.id, state="failed", error="the model file is missing from the data dir")
 
-    def _cached_recipe(self, model_id: str) -> dict | None:
+    def _cache_entry(self, model_id: str) -> dict:
+        """A built-in's cache record ``{"recipe", "meta"}`` (empty if missing or unreadable)."""
         try:
-            return json.loads(self._recipe_path(model_id).read_text()).get("recipe")
-        except (OSError, ValueError, AttributeError):
-            return None
-
-    def _cached_meta(self, model_id: str) -> dict:
-        try:
-            return json.loads(self._recipe_path(model_id).read_text()).get("meta") or {}
-        except (OSError, ValueError, AttributeError):
+            entry = json.loads(self._recipe_path(model_id).read_text())
+        except (OSError, ValueError):
             return {}
-
-    @property
-    def ready(self) -> bool:
-        """True once every built-in model can be used."""
-        return all(state == "ready" for state in self.builtin_states().values())
+        return entry if isinstance(entry, dict) else {}
 
     def builtin_states(self) -> dict[str, str]:
         """``{action: state}`` of the configured built-in models."""
@@ -179,48 +186,41 @@ class ModelRegistry:
             states[action] = row.state if row is not None else "missing"
         return states
 
-    @property
-    def waiting(self) -> int:
-        """Trainings waiting for the trainer (not counting the one it runs)."""
-        return self._queue.qsize()
-
     # --- creating -----------------------------------------------------------------------------
     def create_from_synth(self, action: str, takes: int, seed: int, n_states: int | None) -> ModelRow:
         """A model trained on ``takes`` synthesised takes of ``action`` (``n_states`` None: by BIC)."""
         model_id = new_id()
-        states = "bic" if n_states is None else n_states
         row = self.store.add_model(model_id, f"{action} (synthesised, {takes} takes, seed {seed})", action, f"synth:{action}",
-                                   meta={"takes": takes, "seed": seed, "n_states": states})
-        self._queue.put_nowait((model_id, f"synth:{action}", action, takes, seed, n_states, [], None))
+                                   meta={"takes": takes, "seed": seed, "n_states": "bic" if n_states is None else n_states})
+        self._queue.put_nowait(Training(model_id, action, seed, n_states, synth_takes=takes))
         return row
 
     def create_from_files(self, files: list[Path], client_names: list[str], name: str, action: str | None,
                           seed: int, n_states: int | None) -> ModelRow:
         """A model trained on uploaded motion files (saved under service-chosen names; removed after training)."""
         model_id = new_id()
-        row = self.store.add_model(model_id, name, action, "upload",
-                                   meta={"seed": seed, "n_states": "bic" if n_states is None else n_states, "files": client_names})
-        self._queue.put_nowait((model_id, [str(f) for f in files], action, None, seed, n_states, list(zip(files, client_names)), None))
+        row = self.store.add_model(model_id, name, action, "upload", meta={
+            "seed": seed, "n_states": "bic" if n_states is None else n_states, "files": client_names})
+        self._queue.put_nowait(Training(model_id, action, seed, n_states, uploads=list(zip(files, client_names))))
         return row
 
     # --- training -----------------------------------------------------------------------------
     async def _train_worker(self) -> None:
         while True:
-            model_id, sources, action, takes, seed, n_states, uploads, recipe = await self._queue.get()
+            training = await self._queue.get()
             try:
-                if self.store.model(model_id) is None:
-                    continue  # deleted while it waited
-                await self._train(model_id, sources, action, takes, seed, n_states, uploads, recipe)
+                if self.store.model(training.model_id) is not None:  # not deleted while it waited
+                    await self._train(training)
             finally:
-                for path, _ in uploads:
+                for path, _ in training.uploads:
                     path.unlink(missing_ok=True)
 
-    async def _train(self, model_id, sources, action, takes, seed, n_states, uploads, recipe) -> None:
+    async def _train(self, training: Training) -> None:
+        model_id = training.model_id
         try:
-            meta = await run_in_thread(self._train_blocking, model_id, sources, action, takes, seed, n_states, uploads,
-                                       name=f"vf-train-{model_id[:8]}")
+            meta = await run_in_thread(self._train_blocking, training, name=f"vf-train-{model_id[:8]}")
         except InputError as exc:
-            self.store.update_model(model_id, state="failed", error=_client_message(exc, uploads))
+            self.store.update_model(model_id, state="failed", error=_client_message(exc, training.uploads))
         except Exception as exc:  # noqa: BLE001 - a bad upload must not take down the server
             log.exception("training model %s failed", model_id)
             self.store.update_model(model_id, state="failed", error=f"internal error: {type(exc).__name__}: {exc}")
@@ -230,23 +230,26 @@ class ModelRegistry:
                 self.path(model_id).unlink(missing_ok=True)
                 return
             meta = {**row.meta, **meta}
-            if recipe is not None:
-                self._recipe_path(model_id).write_text(json.dumps({"recipe": recipe, "meta": meta}, indent=2) + "\n")
+            if training.recipe is not None:
+                entry = {"recipe": training.recipe, "meta": meta}
+                self._recipe_path(model_id).write_text(json.dumps(entry, indent=2) + "\n")
             self.store.update_model(model_id, state="ready", action=meta.get("action"), meta=meta, error=None)
             log.info("model %s is ready (%s)", model_id, meta.get("action"))
 
-    def _train_blocking(self, model_id, sources, action, takes, seed, n_states, uploads) -> dict:
+    def _train_blocking(self, training: Training) -> dict:
+        """Load or synthesise the takes, train, save atomically (``<id>.partial.npz`` renamed); returns figures."""
         from pipeline.mocap.sources import load_interactions_from
         from pipeline.models.bundle import train_model
 
-        if isinstance(sources, str):  # "synth:ACTION"
+        action = training.action
+        if training.synth_takes is not None:
             from pipeline.mocap.synth import synthesize
 
-            interactions = synthesize(sources.split(":", 1)[1], takes=takes, seed=seed)
-            source = f"{sources} takes={takes} seed={seed}"
+            interactions = synthesize(action, takes=training.synth_takes, seed=training.seed)
+            source = f"synth:{action} takes={training.synth_takes} seed={training.seed}"
         else:
-            interactions = load_interactions_from(sources, action=action)
-            source = "upload: " + ", ".join(name for _, name in uploads)
+            interactions = load_interactions_from([str(path) for path, _ in training.uploads], action=action)
+            source = "upload: " + ", ".join(name for _, name in training.uploads)
         if not interactions:
             raise InputError("file", "no two-person interactions found in the uploaded motion data")
         if action is not None:
@@ -254,9 +257,9 @@ class ModelRegistry:
         labels = sorted({i.label for i in interactions})
         if len(labels) > 1:
             raise InputError("action", f"the data holds several actions ({', '.join(labels)}): choose one with 'action'")
-        bundle = train_model(interactions, n_states=n_states, seed=seed, source=source)
-        path = self.path(model_id)
-        partial = path.with_name(f"{model_id}.partial.npz")
+        bundle = train_model(interactions, n_states=training.n_states, seed=training.seed, source=source)
+        path = self.path(training.model_id)
+        partial = path.with_name(f"{training.model_id}.partial.npz")
         bundle.save(partial)
         partial.replace(path)
         return {"action": bundle.action, "frames": int(sum(i.frames for i in interactions)), "takes": len(interactions),
