@@ -212,13 +212,18 @@ async def run_graph(
     finally:
         # Let a stage call already running on a thread finish before closing the stages, so
         # a sink is never closed under its own feet; queued calls are dropped.
+        # Closing (finalising encoders, files) is blocking work too: off the event loop.
         await asyncio.shield(loop.run_in_executor(None, partial(executor.shutdown, wait=True, cancel_futures=True)))
-        for stage in stages:
-            try:
-                stage.close()
-            except Exception:  # noqa: BLE001 - closing must not mask the run's own error
-                pass
+        await asyncio.shield(loop.run_in_executor(None, _close_all, stages))
     return stats
+
+
+def _close_all(stages: list[Stage]) -> None:
+    for stage in stages:
+        try:
+            stage.close()
+        except Exception:  # noqa: BLE001 - closing must not mask the run's own error
+            pass
 
 
 def run_sequential(source: Iterable[Any], stages: list[Stage]) -> float:

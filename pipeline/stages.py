@@ -10,6 +10,7 @@ writes ``friend.mp4``, ``friend.webm``, ``poses.msgpack`` and ``summary.json``.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 from collections import deque
@@ -337,6 +338,26 @@ def check_bundle(bundle) -> None:
         raise InputError("model", f"the pipeline tracks the canonical 14-vertex body; this model is for the joints {list(bundle.joints)}")
 
 
+def _build(video_path: Path, bundle, out_dir: Path, options: PipelineOptions, stream: PoseStream | None):
+    """The stages for one video (blocking set-up work, see :func:`run_pipeline`)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    info = video_io.probe(video_path)
+    size = processing_size(info.width, info.height, options.process_width)
+    camera = load_camera(options.camera, size)
+    subtractor = fit_background(video_path, size, options)
+    stature = (bundle.info.get("stature") or {}).get("mean")
+    tracker = TrackerStage(make_tracker(bundle, camera, options))
+    poses = PoseOutput(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
+    stages = [
+        BackgroundStage(subtractor),
+        tracker,
+        TrellisStage(bundle, options.lag, poses),
+        RenderStage(camera, stature, options.overlay_skeleton),
+        EncodeSink(out_dir, info.fps, size),
+    ]
+    return info, size, stages, tracker, poses
+
+
 async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, options: PipelineOptions | None = None,
                        stream: PoseStream | None = None,
                        progress: Callable[[int, dict], None] | None = None) -> dict:
@@ -357,21 +378,10 @@ async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, opti
     options = options or PipelineOptions()
     check_bundle(bundle)
     video_path, out_dir = Path(video_path), Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    info = video_io.probe(video_path)
-    size = processing_size(info.width, info.height, options.process_width)
-    camera = load_camera(options.camera, size)
-    subtractor = fit_background(video_path, size, options)
-    stature = (bundle.info.get("stature") or {}).get("mean")
-    tracker = TrackerStage(make_tracker(bundle, camera, options))
-    poses = PoseOutput(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
-    stages = [
-        BackgroundStage(subtractor),
-        tracker,
-        TrellisStage(bundle, options.lag, poses),
-        RenderStage(camera, stature, options.overlay_skeleton),
-        EncodeSink(out_dir, info.fps, size),
-    ]
+    # Probing, learning the background (which may decode the whole video), building the
+    # tracker and opening the encoders all block: they run on a worker thread.
+    info, size, stages, tracker, poses = await asyncio.to_thread(_build, video_path, bundle, out_dir, options, stream)
+
     def on_stats(stats: dict[str, StageStats]) -> None:
         if progress is not None:
             progress(stats["encode"].frames, {n: st.as_dict() for n, st in stats.items()})
@@ -400,9 +410,13 @@ async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, opti
         "particles": options.particles,
         "seconds": round(elapsed, 3),
     }
+    await asyncio.to_thread(_write_summary, out_dir, summary)
+    return summary
+
+
+def _write_summary(out_dir: Path, summary: dict) -> None:
     append_summary(out_dir / "poses.msgpack", summary)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
 
 
 def append_summary(path: Path, summary: dict) -> None:
