@@ -23,7 +23,9 @@ Methods (all from the same trained models, in the same run):
 - ``trellis_viterbi``, ``trellis_paper`` — offline trellis generation (the two searches);
 - ``online_viterbi`` — fixed-lag online trellis (``lag`` frames, default 10);
 - ``nearest_neighbour`` — per frame, the B frame paired with the nearest A frame;
-- ``state_mean`` — the dual HMM's Viterbi state means of B.
+- ``state_mean`` — the dual HMM's Viterbi state means of B;
+- ``mean_pose`` — B's mean training pose, motionless in A's reference frame: the figure a pose
+  error gives a partner who does nothing but stand where partners stand.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from .motion import Interaction
 
 #: Actions whose partners touch: hand-to-hand contact is measured for these.
 CONTACT_ACTIONS = ("handshake", "push", "pull", "shaking", "rocket", "parachute")
-METHODS = ("trellis_viterbi", "trellis_paper", "online_viterbi", "nearest_neighbour", "state_mean")
+METHODS = ("trellis_viterbi", "trellis_paper", "online_viterbi", "nearest_neighbour", "state_mean", "mean_pose")
 FOLDS = ("leave-one-pair-out",)
 
 
@@ -63,6 +65,7 @@ def _generate(bundle: ModelBundle, a: np.ndarray, lag: int) -> dict[str, np.ndar
         "online_viterbi": bundle.generate(a, method="viterbi", lag=lag),
         "nearest_neighbour": bundle.nearest_neighbour(a),
         "state_mean": bundle.state_mean(a),
+        "mean_pose": bundle.mean_pose(a),
     }
 
 

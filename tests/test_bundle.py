@@ -97,6 +97,14 @@ def test_placement_is_normalised_to_the_typical_offset(bundle):
     np.testing.assert_allclose(per_take, np.repeat([bundle.info["b_root_offset"]], 3, axis=0), atol=1e-9)
 
 
+def test_stature_normalisation_gives_one_partner_size(takes):
+    bundle = train_model(takes, n_states=3, parameters=TrainingParameters(n_iter=5, normalise_stature=True))
+    statures = [skeleton.height(b) for b in np.split(bundle.b_poses, np.cumsum(bundle.lengths)[:-1])]
+    original = [skeleton.height(t.b.positions) for t in takes]
+    assert np.ptp(original) > 0.05
+    np.testing.assert_allclose(statures, np.mean(original), atol=0.01)
+
+
 def test_training_rejects_mixed_actions(takes):
     push = synthesize("push", takes=1, seed=0, frames=60)
     with pytest.raises(InputError, match="one action"):
@@ -114,7 +122,7 @@ def test_training_rejects_too_many_states(takes):
 def test_generation_shapes_and_methods(bundle, test_take):
     a = test_take.a.positions
     for out in (bundle.generate(a), bundle.generate(a, method="paper"), bundle.generate(a, lag=5),
-                bundle.nearest_neighbour(a), bundle.state_mean(a)):
+                bundle.nearest_neighbour(a), bundle.state_mean(a), bundle.mean_pose(a)):
         assert out.shape == a.shape and np.isfinite(out).all()
 
 
@@ -214,7 +222,7 @@ def test_round_trip_gives_identical_generation(tmp_path, bundle, test_take):
     loaded = ModelBundle.load(_bundle_file(tmp_path, bundle))
     a = test_take.a.positions
     for name, kwargs in (("generate", {}), ("generate", {"method": "paper"}), ("generate", {"lag": 6}),
-                         ("nearest_neighbour", {}), ("state_mean", {})):
+                         ("nearest_neighbour", {}), ("state_mean", {}), ("mean_pose", {})):
         np.testing.assert_array_equal(getattr(loaded, name)(a, **kwargs), getattr(bundle, name)(a, **kwargs))
     assert loaded.metadata() == bundle.metadata()
 

@@ -143,7 +143,7 @@ def test_synthesised_targets():
     viterbi = methods["trellis_viterbi"]["mpjpe_mm"]
     assert viterbi < methods["nearest_neighbour"]["mpjpe_mm"]
     assert viterbi < methods["state_mean"]["mpjpe_mm"]
-    assert abs(methods["online_viterbi"]["mpjpe_mm"] - viterbi) <= 0.05 * viterbi
+    assert methods["online_viterbi"]["mpjpe_mm"] <= 1.05 * viterbi  # lag 10: at most 5% worse
 
 
 @pytest.mark.slow
@@ -160,5 +160,5 @@ def test_real_pairs_targets(shared_data):
     viterbi = methods["trellis_viterbi"]["mpjpe_mm"]
     assert viterbi < methods["nearest_neighbour"]["mpjpe_mm"]
     assert viterbi < methods["state_mean"]["mpjpe_mm"]
-    assert abs(methods["online_viterbi"]["mpjpe_mm"] - viterbi) <= 0.05 * viterbi
+    assert methods["online_viterbi"]["mpjpe_mm"] <= 1.05 * viterbi  # lag 10: at most 5% worse
     assert result["actions"]["waving"]["methods"]["trellis_viterbi"]["contact_error_mm"] is None

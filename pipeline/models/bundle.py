@@ -91,7 +91,7 @@ class TrainingParameters:
     a_velocity: bool = True
     heading_smoothing_s: float = 1.0
     normalise_placement: bool = True
-    normalise_stature: bool = True
+    normalise_stature: bool = False
     n_candidates: int = 32
     continuity_weight: float = 1.0
     velocity_weight: float = 1.0
@@ -278,6 +278,13 @@ class ModelBundle:
         z_a = self.a_coefficients(features.to_body_frame(a, self.joints)[0])
         z_b = self.dual.state_mean_sequence(z_a, [len(a)])
         return self._place(self.pca_b.inverse_transform(z_b), a)
+
+    def mean_pose(self, a_motion) -> np.ndarray:
+        """Baseline: B's mean training pose in A's reference frame, held still, placed with A.
+        ``(T, J, 3)`` world → ``(T, J, 3)`` world. What a pose error rewards when B cannot be
+        predicted: the average."""
+        a = self._check_motion(a_motion)
+        return self._place(np.broadcast_to(self.b_poses.mean(axis=0), a.shape), a)
 
     def online(self, lag: int = 10) -> "OnlineFriend":
         """A streaming generator of the friend with decision lag ``lag`` frames."""

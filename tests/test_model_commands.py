@@ -1,0 +1,157 @@
+"""``vfriend train``, ``vfriend generate`` and ``vfriend eval generation`` through service.cli.main."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.mocap.native import load_interactions, save_interactions
+from pipeline.mocap.synth import synthesize
+from pipeline.models.bundle import ModelBundle
+from service.cli import main
+
+
+def _json_line(capsys) -> dict:
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1, out
+    return json.loads(out[0])
+
+
+@pytest.fixture(scope="module")
+def takes_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "handshake.npz"
+    save_interactions(path, synthesize("handshake", takes=3, seed=0, frames=60))
+    return path
+
+
+@pytest.fixture(scope="module")
+def model_file(takes_file, tmp_path_factory):
+    path = tmp_path_factory.mktemp("model") / "handshake-model.npz"
+    assert main(["train", "--data", str(takes_file), "--states", "4", "--out", str(path)]) == 0
+    return path
+
+
+def test_train_prints_a_summary(takes_file, tmp_path, capsys):
+    out = tmp_path / "m.npz"
+    assert main(["train", "--data", str(takes_file), "--states", "3", "--seed", "2", "--out", str(out)]) == 0
+    summary = _json_line(capsys)
+    assert summary["action"] == "handshake" and summary["frames"] == 180 and summary["takes"] == 3
+    assert summary["states"] == 3 and set(summary["components"]) == {"a", "b"} and summary["seconds"] >= 0
+    bundle = ModelBundle.load(out)
+    assert bundle.n_states == 3 and bundle.info["seed"] == 2 and str(takes_file) in bundle.info["source"]
+
+
+def test_train_on_synthesised_data(tmp_path, capsys):
+    out = tmp_path / "push.npz"
+    assert main(["train", "--data", "synth:push", "--states", "3", "--out", str(out)]) == 0
+    summary = _json_line(capsys)
+    assert summary["action"] == "push" and summary["takes"] == 4
+
+
+def test_train_needs_one_action(tmp_path, capsys):
+    assert main(["train", "--data", "synth:all", "--states", "3", "--out", str(tmp_path / "m.npz")]) == 2
+    assert "--action" in capsys.readouterr().err
+    assert main(["train", "--data", "synth:all", "--action", "pull", "--states", "3",
+                 "--out", str(tmp_path / "m.npz")]) == 0
+    assert _json_line(capsys)["action"] == "pull"
+
+
+def test_train_reports_bad_data(tmp_path, capsys):
+    assert main(["train", "--data", "synth:dance", "--out", str(tmp_path / "m.npz")]) == 2
+    assert "synth:dance" in capsys.readouterr().err
+    assert main(["train", "--data", str(tmp_path / "absent.npz"), "--out", str(tmp_path / "m.npz")]) == 2
+    assert "absent.npz" in capsys.readouterr().err
+
+
+def test_generate_writes_a_and_the_friend(model_file, tmp_path, capsys):
+    source = tmp_path / "input.npz"
+    inputs = synthesize("handshake", takes=2, seed=5, frames=40)
+    save_interactions(source, inputs)
+    out = tmp_path / "friend.npz"
+    assert main(["generate", "--model", str(model_file), "--input", str(source), "--out", str(out)]) == 0
+    assert _json_line(capsys)["takes"] == 2
+    written = load_interactions(out)
+    bundle = ModelBundle.load(model_file)
+    for take, given in zip(written, inputs):
+        np.testing.assert_allclose(take.a.positions, given.a.positions)
+        np.testing.assert_allclose(take.b.positions, bundle.generate(given.a.positions))
+        assert take.label == "handshake" and take.meta["method"] == "viterbi"
+
+
+def test_generate_online_and_paper(model_file, tmp_path, capsys):
+    source = tmp_path / "input.npz"
+    given = synthesize("handshake", takes=1, seed=6, frames=40)
+    save_interactions(source, given)
+    bundle = ModelBundle.load(model_file)
+    for extra, kwargs in ((["--lag", "10"], {"lag": 10}), (["--method", "paper"], {"method": "paper"})):
+        out = tmp_path / "friend.npz"
+        assert main(["generate", "--model", str(model_file), "--input", str(source), "--out", str(out), *extra]) == 0
+        capsys.readouterr()
+        np.testing.assert_allclose(load_interactions(out)[0].b.positions, bundle.generate(given[0].a.positions, **kwargs))
+    assert main(["generate", "--model", str(model_file), "--input", str(source), "--out", str(out),
+                 "--method", "paper", "--lag", "5"]) == 2
+    assert "--lag" in capsys.readouterr().err
+
+
+def test_generate_reports_a_bad_model(takes_file, tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"\x00" * 100)
+    assert main(["generate", "--model", str(bad), "--input", str(takes_file), "--out", str(tmp_path / "o.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "bad.npz" in err
+    # an interaction file is not a model
+    assert main(["generate", "--model", str(takes_file), "--input", str(takes_file), "--out", str(tmp_path / "o.npz")]) == 2
+    assert "model bundle" in capsys.readouterr().err
+
+
+def test_eval_generation_on_synthesised_data(capsys):
+    assert main(["eval", "generation", "--data", "synth:pull", "--states", "3", "--json"]) == 0
+    result = _json_line(capsys)
+    assert set(result) >= {"actions", "overall", "parameters"}
+    assert set(result["actions"]) == {"pull"}
+    overall = result["overall"]
+    assert overall["takes"] == 4 and set(overall["methods"]) == {
+        "trellis_viterbi", "trellis_paper", "online_viterbi", "nearest_neighbour", "state_mean", "mean_pose"}
+    assert overall["real"]["recognised"] is None  # one action: nothing to tell it from
+    assert result["parameters"]["test"] == ["synth:pull"]
+
+
+def test_eval_generation_test_file(takes_file, tmp_path, capsys):
+    test = tmp_path / "test.npz"
+    save_interactions(test, synthesize("handshake", takes=1, seed=3, frames=60))
+    assert main(["eval", "generation", "--data", str(takes_file), "--test", str(test), "--states", "3"]) == 0
+    assert _json_line(capsys)["overall"]["takes"] == 1
+
+
+def test_eval_generation_argument_errors(takes_file, capsys):
+    assert main(["eval", "generation", "--data", str(takes_file)]) == 2
+    assert "--test" in capsys.readouterr().err
+    assert main(["eval", "generation", "--data", "synth:push", "--test-pairs", "4"]) == 2
+    assert "pairs" in capsys.readouterr().err
+    assert main(["eval", "generation", "--data", str(takes_file), "--test", str(takes_file),
+                 "--folds", "leave-one-pair-out"]) == 2
+    assert "--folds" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_eval_generation_folds_on_synthesised_data(capsys):
+    assert main(["eval", "generation", "--data", "synth:handshake", "synth:push", "--folds", "leave-one-pair-out",
+                 "--states", "4", "--json"]) == 0
+    result = _json_line(capsys)
+    assert len(result["folds"]) == 4 and result["overall"]["takes"] == 8
+    assert result["overall"]["real"]["recognised"] is not None
+
+
+@pytest.mark.slow
+@pytest.mark.needs_shared_data
+def test_eval_generation_held_out_pair(shared_data, capsys):
+    folder = str(shared_data / "hhi-butepage")
+    args = ["eval", "generation", "--data", folder, "--train-pairs", "1,2,3", "--test-pairs", "4", "--states", "20", "--json"]
+    assert main(args) == 0
+    result = _json_line(capsys)
+    assert set(result["actions"]) == {"shaking", "waving", "rocket", "parachute"}
+    assert result["overall"]["takes"] == 8
+    assert main(["eval", "generation", "--data", folder, "--train-pairs", "1,2,4", "--test-pairs", "4"]) == 2
+    assert "also training pairs" in capsys.readouterr().err
