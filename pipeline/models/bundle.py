@@ -394,8 +394,8 @@ class OnlineFriend:
         self.bundle = bundle
         self.lag = lag
         self._trellis = OnlineTrellis(bundle.generator("viterbi"), lag=lag)
-        alpha_tau = bundle.parameters.heading_smoothing_s
-        self._alpha = 1.0 - np.exp(-1.0 / (alpha_tau * bundle.fps)) if alpha_tau > 0 else 1.0
+        tau = bundle.parameters.heading_smoothing_s  # the recurrence of smooth_heading, one step at a time
+        self._alpha = 1.0 - np.exp(-1.0 / (tau * bundle.fps)) if tau > 0 else 1.0
         self.reset()
 
     def reset(self) -> None:
