@@ -7,6 +7,8 @@ goes through background subtraction, the tracker and the online trellis.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .posestream import frame_record
@@ -30,7 +32,8 @@ class LiveSession:
                  options: PipelineOptions | None = None):
         check_bundle(bundle)
         self.camera, self.fps, self.warmup_frames = camera, fps, warmup_frames
-        options = options or PipelineOptions(lag=lag)
+        # In this thread: a live session answers one frame at a time, so there is nothing to overlap.
+        options = dataclasses.replace(options or PipelineOptions(lag=lag), tracker_process=False)
         self._background_frames: list[np.ndarray] = []
         self._background: BackgroundStage | None = None
         self._tracker = TrackerStage(make_tracker(bundle, camera, options))

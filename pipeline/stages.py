@@ -80,6 +80,8 @@ class PipelineOptions:
         it carries no noise statistics, so the subtractor's noise floor stands in for them.
     overlay_skeleton : draw the tracked person's skeleton over the frame too.
     seed : random seed of the tracker.
+    tracker_process : run the tracker in a process of its own (:mod:`pipeline.tracker_process`)
+        so it has a core to itself instead of sharing the GIL with the other stages.
     """
 
     lag: int = 10
@@ -93,6 +95,7 @@ class PipelineOptions:
     overlay_skeleton: bool = False
     seed: int = 0
     max_frames: int | None = None
+    tracker_process: bool = True
 
 
 # --- stages ---------------------------------------------------------------------------------
@@ -125,12 +128,17 @@ class TrackerStage(Stage):
         frame.a_pose = np.asarray(result.pose, float)
         frame.a_root = np.asarray(result.root, float)
         frame.a_heading = float(result.heading)
-        frame.state = None if result.state is None else int(result.state)
+        frame.state = None if result.state is None or result.state < 0 else int(result.state)
         frame.confidence = float(result.confidence)
         self.frames_done += 1
         self.tracked_frames += int(np.isfinite(frame.a_pose).all())
         self.confidence_sum += frame.confidence
         return [frame]
+
+    def close(self) -> None:
+        close = getattr(self.tracker, "close", None)
+        if close is not None:
+            close()
 
 
 class TrellisStage(Stage):
@@ -320,12 +328,16 @@ def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOpt
 
 
 def make_tracker(bundle, camera: Camera, options: PipelineOptions):
-    """The annealed particle filter with the bundle's single-person PCA + HMM as its dynamics."""
+    """The annealed particle filter with the bundle's single-person PCA + HMM as its dynamics
+    (in a child process when ``options.tracker_process``)."""
+    from .tracker_process import ProcessTracker
     from .vision.apf import AnnealedParticleFilter
 
-    stature = (bundle.info.get("stature") or {}).get("mean") or 1.75
-    return AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, stature=stature, n_layers=options.layers,
-                                  n_particles=options.particles, random_state=options.seed)
+    stature = float((bundle.info.get("stature") or {}).get("mean") or 1.75)
+    settings = dict(stature=stature, n_layers=options.layers, n_particles=options.particles, random_state=options.seed)
+    if options.tracker_process:
+        return ProcessTracker(bundle.pca_a, bundle.hmm, camera, **settings)
+    return AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, **settings)
 
 
 def _frames(video_path: Path, size: tuple[int, int], fps: float, max_frames: int | None) -> Iterator[Frame]:

@@ -67,24 +67,12 @@ def run(args) -> int:
     return 0
 
 
-#: Seeds of the demo: training takes and the held-out take are drawn apart.
-DEMO_TRAIN_SEED = 0
-DEMO_TEST_SEED = 1000
-
-
 def demo(args) -> int:
     """Synthesise four takes, train, render a held-out take of person A, run the pipeline, measure."""
-    import cv2
-
     from pipeline import evaluate
-    from pipeline.mocap.synth import synthesize
-    from pipeline.models.bundle import train_model
     from pipeline.posestream import read_pose_stream
+    from pipeline.scenario import TRAIN_SEED, render_scenario, train_demo_model
     from pipeline.stages import PipelineOptions, run_pipeline
-    from pipeline.vision.camera import Camera
-    from pipeline.vision.render import render_actor
-    from pipeline.vision.scene import apply_sensor_effects
-    from pipeline.vision.video import VideoWriter
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -92,32 +80,19 @@ def demo(args) -> int:
     say = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
 
     say(f"1/4 synthesising 4 {args.action} takes and training the model ...")
-    train = synthesize(args.action, takes=4, seed=DEMO_TRAIN_SEED)
-    bundle = train_model(train, seed=DEMO_TRAIN_SEED)
+    bundle = train_demo_model(args.action, seed=TRAIN_SEED)
     bundle.save(out / "model.npz")
     trained_s = time.perf_counter() - started
 
     say("2/4 rendering a held-out take of person A as a video ...")
-    test = synthesize(args.action, takes=1, seed=DEMO_TEST_SEED)[0]
-    camera = Camera.default(320, 240)
-    clip = render_actor(test.a.positions, camera, seed=DEMO_TEST_SEED, fps=test.fps)
-    with VideoWriter(out / "input.mp4", test.fps, (camera.width, camera.height)) as writer:
-        for frame in clip.frames:
-            writer.write(frame)
-    cv2.imwrite(str(out / "background.png"), clip.background)
-    # A second of the empty room through the same sensor and encoder: the background model's data.
-    rng = np.random.default_rng(DEMO_TEST_SEED)
-    with VideoWriter(out / "background.mp4", test.fps, (camera.width, camera.height)) as writer:
-        for i in range(30):
-            writer.write(apply_sensor_effects(clip.background, -(i + 1) / test.fps, rng))
-    camera.save(out / "camera.json")
-    np.savez_compressed(out / "truth.npz", a=test.a.positions, b=test.b.positions, joints=np.array(test.joints))
+    scenario = render_scenario(args.action, out)
+    test = scenario.take
 
     say("3/4 running the pipeline: background subtraction → tracker → trellis → renderer ...")
-    options = PipelineOptions(camera=str(out / "camera.json"), background_clip=str(out / "background.mp4"))
+    options = PipelineOptions(camera=str(scenario.camera), background_clip=str(scenario.background_clip))
     bar = ProgressBar(test.frames)
     try:
-        summary = asyncio.run(run_pipeline(out / "input.mp4", bundle, out, options, progress=bar))
+        summary = asyncio.run(run_pipeline(scenario.video, bundle, out, options, progress=bar))
     finally:
         bar.close()
 
@@ -129,12 +104,10 @@ def demo(args) -> int:
         raise InputError(out / "poses.msgpack", "the pipeline tracked no one in the demo video")
     a_idx = [r["frame"] for r in tracked]
     b_idx = [r["frame"] for r in friends]
-    offline = bundle.generate(np.array([r["a_pose"] for r in tracked]))
     quality = {
         "tracking_mpjpe_mm": round(1000 * evaluate.mpjpe(np.array([r["a_pose"] for r in tracked]), test.a.positions[a_idx]), 1),
         "friend_mpjpe_mm": round(1000 * evaluate.mpjpe(np.array([r["b_pose"] for r in friends]), test.b.positions[b_idx]), 1),
         "friend_from_true_a_mpjpe_mm": round(1000 * evaluate.mpjpe(bundle.generate(test.a.positions), test.b.positions), 1),
-        "offline_friend_mpjpe_mm": round(1000 * evaluate.mpjpe(offline, test.b.positions[a_idx]), 1),
         "tracked_fraction": round(len(tracked) / len(records), 3),
     }
     summary.update(
@@ -144,7 +117,8 @@ def demo(args) -> int:
     )
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"Demo done in {summary['total_seconds']} s: {summary['frames']} frames at {summary['fps']} fps "
-          f"(tracking error {quality['tracking_mpjpe_mm']} mm, friend error {quality['friend_mpjpe_mm']} mm).")
+          f"(tracking error {quality['tracking_mpjpe_mm']} mm, friend error {quality['friend_mpjpe_mm']} mm; "
+          f"friend from the true person A {quality['friend_from_true_a_mpjpe_mm']} mm).")
     print(f"Outputs in {out.resolve()}:")
     for name in ("friend.webm", "friend.mp4", "poses.msgpack", "summary.json", "input.mp4", "model.npz"):
         print(f"  {out / name}")

@@ -1,0 +1,154 @@
+"""The annealed particle filter in a process of its own.
+
+The tracker is the pipeline's heaviest stage and runs many small numpy operations, so on
+threads it competes with the other stages for the GIL. In its own process it has a core to
+itself while background subtraction, rendering and encoding share the other.
+
+Messages are plain bytes (no pickle): the tracker's models travel once as an ``.npz``
+(:meth:`PCA.to_arrays`, :meth:`GaussianHMM.to_arrays`, loaded with ``allow_pickle=False``)
+with a JSON header; each frame sends a bit-packed silhouette and gets back one float64 vector
+(pose, root, heading, state, confidence).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import multiprocessing
+import struct
+
+import numpy as np
+
+from .vision.camera import Camera
+
+_N_JOINTS = 14
+_RESULT_SIZE = _N_JOINTS * 3 + 2 + 3  # pose, root, heading, state, confidence
+
+
+class TrackerProcessError(RuntimeError):
+    """The tracker process failed; the message is its error."""
+
+
+def _encode_setup(pca, hmm, camera: Camera, settings: dict) -> bytes:
+    arrays = {**pca.to_arrays("pca"), **hmm.to_arrays("hmm")}
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    header = json.dumps({"camera": camera.to_dict(), "settings": settings}).encode()
+    return struct.pack("<I", len(header)) + header + buffer.getvalue()
+
+
+def _decode_setup(message: bytes):
+    from .models.hmm import GaussianHMM
+    from .models.pca import PCA
+
+    (length,) = struct.unpack("<I", message[:4])
+    header = json.loads(message[4:4 + length])
+    with np.load(io.BytesIO(message[4 + length:]), allow_pickle=False) as data:
+        arrays = {key: data[key] for key in data.files}
+    return PCA.from_arrays(arrays, "pca"), GaussianHMM.from_arrays(arrays, "hmm"), Camera.from_dict(header["camera"]), header["settings"]
+
+
+def _result_vector(result) -> np.ndarray:
+    vector = np.full(_RESULT_SIZE, np.nan)
+    vector[: _N_JOINTS * 3] = np.asarray(result.pose, float).reshape(-1)
+    vector[_N_JOINTS * 3: _N_JOINTS * 3 + 2] = np.asarray(result.root, float)
+    vector[-3] = float(result.heading)
+    vector[-2] = -1 if result.state is None else int(result.state)
+    vector[-1] = float(result.confidence)
+    return vector
+
+
+def _serve(connection) -> None:
+    """The child's loop: set-up message, then one silhouette in, one result out, until b""."""
+    from .vision.apf import AnnealedParticleFilter
+
+    try:
+        pca, hmm, camera, settings = _decode_setup(connection.recv_bytes())
+        tracker = AnnealedParticleFilter(pca, hmm, camera, **settings)
+        shape = (camera.height, camera.width)
+        connection.send_bytes(b"ready")
+    except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
+        connection.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
+        return
+    while True:
+        try:
+            message = connection.recv_bytes()
+        except EOFError:
+            return
+        if not message:
+            return
+        try:
+            silhouette = np.unpackbits(np.frombuffer(message, np.uint8), count=shape[0] * shape[1]).reshape(shape).astype(bool)
+            connection.send_bytes(b"R" + _result_vector(tracker.step(silhouette)).tobytes())
+        except Exception as exc:  # noqa: BLE001
+            connection.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
+
+
+class TrackResultView:
+    """What the parent gets back for a frame (the fields of :class:`pipeline.vision.apf.TrackResult`)."""
+
+    __slots__ = ("pose", "root", "heading", "state", "confidence")
+
+    def __init__(self, vector: np.ndarray):
+        self.pose = vector[: _N_JOINTS * 3].reshape(_N_JOINTS, 3)
+        self.root = vector[_N_JOINTS * 3: _N_JOINTS * 3 + 2]
+        self.heading = float(vector[-3])
+        state = int(vector[-2]) if np.isfinite(vector[-2]) else -1
+        self.state = None if state < 0 else state
+        self.confidence = float(vector[-1])
+
+
+class ProcessTracker:
+    """An :class:`~pipeline.vision.apf.AnnealedParticleFilter` running in a child process.
+
+    Same ``step(silhouette) -> result`` as the filter itself. ``settings`` are the filter's
+    keyword arguments (``stature``, ``n_layers``, ``n_particles``, ``random_state`` ...; plain
+    JSON values). Call :meth:`close` (or use it as a context manager) to end the process.
+    """
+
+    def __init__(self, pca, hmm, camera: Camera, **settings):
+        context = multiprocessing.get_context("spawn")
+        self._connection, child = context.Pipe()
+        self._process = context.Process(target=_serve, args=(child,), name="vf-tracker", daemon=True)
+        self._process.start()
+        child.close()
+        self._shape = (camera.height, camera.width)
+        self._connection.send_bytes(_encode_setup(pca, hmm, camera, settings))
+        reply = self._receive()
+        if reply != b"ready":
+            raise TrackerProcessError(f"unexpected reply from the tracker process: {reply[:40]!r}")
+
+    def _receive(self) -> bytes:
+        try:
+            reply = self._connection.recv_bytes()
+        except EOFError:
+            raise TrackerProcessError(f"the tracker process ended (exit code {self._process.exitcode})") from None
+        if reply.startswith(b"E"):
+            raise TrackerProcessError(reply[1:].decode(errors="replace"))
+        return reply
+
+    def step(self, silhouette: np.ndarray) -> TrackResultView:
+        silhouette = np.asarray(silhouette, bool)
+        if silhouette.shape != self._shape:
+            raise ValueError(f"silhouette is {silhouette.shape}, the tracker's camera is {self._shape}")
+        self._connection.send_bytes(np.packbits(silhouette).tobytes())
+        reply = self._receive()
+        return TrackResultView(np.frombuffer(reply[1:], np.float64).copy())
+
+    def close(self) -> None:
+        if self._process.is_alive():
+            try:
+                self._connection.send_bytes(b"")
+            except (BrokenPipeError, OSError):
+                pass
+            self._process.join(timeout=5)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join(timeout=5)
+        self._connection.close()
+
+    def __enter__(self) -> "ProcessTracker":
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
