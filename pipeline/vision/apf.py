@@ -10,34 +10,41 @@ and a state ``s`` of the single-person HMM. Its world pose is::
 One frame:
 
 1. **Predict.** Resample the particles by their last weights; move each particle's HMM state
-   along ``transmat_``; pull the coefficients toward the new state's mean and add noise with
-   that state's covariance, ``c' = c + κ(μ_s - c) + σ_dyn L_s z``; move root and heading by the
-   tracker's current velocity plus noise.
+   along ``transmat_`` (or, with probability ``state_jump``, to any state); pull the
+   coefficients toward the new state's mean and add noise with that state's covariance,
+   ``c' = c + κ(μ_s - c) + σ_dyn L_s z``; move root and heading by the tracker's current
+   velocity plus noise.
 2. **Anneal.** For layers ``m = 1 … M``: weight every particle by ``exp(-β_m cost)`` where
    ``cost`` is :class:`~pipeline.vision.body_model.Likelihood`'s silhouette cost and ``β_m``
    is chosen so that the effective number of particles, ``(Σw)² / Σw²``, is
    ``survival_rate × n_particles`` (Deutscher's survival rate α; solved by a vectorised
-   section search over log β). Between layers, resample and diffuse with noise that shrinks
-   geometrically, layer by layer.
+   section search over log β). Between layers, resample and diffuse with the dynamics'
+   noise, shrinking geometrically layer by layer.
 3. **Estimate.** The final layer's weighted mean pose (world, metres), root, heading (circular
    mean), coefficients, the most-weighted HMM state, and a confidence: for the estimated pose,
    the fraction of the silhouette's cells it covers × the fraction of its points that lie on
    the silhouette.
 
-Initialisation (first frame, after a person reappears, and on recovery): the bottom centre of
-the silhouette back-projected onto the floor gives the root; the silhouette's height against a
-person of ``stature`` standing there is a sanity check (an implausible height widens the root
-spread); headings are spread uniformly over the circle; HMM states are drawn from an even mix
-of ``startprob_`` and the chain's stationary distribution (a person may enter mid-motion), with
-coefficients drawn from those states' Gaussians. The first frame runs ``init_layers`` layers.
+Initialisation (the first frame, a person seen again after ``recover_after`` empty frames,
+and recovery) searches ``init_headings`` heading sectors, one annealing run each, and keeps
+the run with the lowest cost. In each, the root starts around the silhouette's bottom centre
+back-projected onto the floor (the silhouette's height against a person of ``stature``
+standing there is a sanity check: an implausible height widens the spread); HMM states are
+drawn from an even mix of ``startprob_`` and the uniform distribution (a person may enter
+mid-motion), coefficients from those states' Gaussians; and the diffusion adds noise of
+``init_wide_noise`` × the whole motion's spread, because a trained HMM's state covariances
+are often tiny and the person's pose may lie between or beyond them.
 
-Recovery: when the confidence stays below ``recover_below`` for ``recover_after`` frames, the
-particles are re-initialised around the current silhouette. A frame whose silhouette is empty
-gives a NaN pose with confidence 0; the particles only follow the dynamics through it.
+Recovery: after ``recover_after`` frames in a row whose estimate is poor (confidence below
+``recover_below``, or cost above ``recover_rise`` × the track's usual cost) the tracker
+re-initialises on the current silhouette and keeps whichever estimate fits it better. A
+frame whose silhouette is empty gives a NaN pose with confidence 0; the particles only follow
+the dynamics through it.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,13 +133,6 @@ def stature_from_silhouette(silhouette: np.ndarray, camera: Camera) -> float:
     return float((camera.fy * a - dv * c) / (dv * d - camera.fy * b))
 
 
-def _stationary(transmat: np.ndarray) -> np.ndarray:
-    """Stationary distribution of a Markov chain ``(S, S)``: the left eigenvector of eigenvalue 1."""
-    values, vectors = np.linalg.eig(transmat.T)
-    p = np.abs(np.real(vectors[:, np.argmin(np.abs(values - 1.0))]))
-    return p / p.sum()
-
-
 class AnnealedParticleFilter:
     """Track one person's 3D pose in a sequence of binary silhouettes from one camera.
 
@@ -156,8 +156,17 @@ class AnnealedParticleFilter:
     init_layers : layers of each annealing run when (re-)initialising (default ``n_layers``).
     init_headings : heading sectors searched when (re-)initialising, one annealing run each.
     init_root_spread : std of the initial root around the back-projected foot point, metres.
-    recover_below, recover_after : re-initialise after ``recover_after`` frames in a row with
-        confidence below ``recover_below``.
+    wide_noise, init_wide_noise : extra coefficient noise per frame and in the layers'
+        diffusion (scaled like it), as a multiple of the whole motion's standard deviation,
+        while tracking and when (re-)initialising: the states' own covariances are often
+        tiny, and a pose beyond them must stay reachable.
+    state_jump : probability that a particle's HMM state jumps to any state (by the entry
+        distribution) instead of following ``transmat_``.
+    recover_below, recover_rise, recover_after : try re-initialising after ``recover_after``
+        frames in a row whose confidence is below ``recover_below`` or whose cost is above
+        ``recover_rise`` × this track's usual cost (10th percentile over the last 30 frames);
+        keep the re-initialised particles only if their estimate fits the silhouette better,
+        else wait twice as long before the next try.
     working_width : width of the likelihood's internal maps (see :class:`Observation`).
     body : a :class:`ConeBodyModel` to use instead of the default one of ``stature``.
 
@@ -172,10 +181,10 @@ class AnnealedParticleFilter:
                  n_particles: int = 256, survival_rate: float = 0.5, random_state=None, *,
                  pull: float = 0.3, dynamics_noise: float = 0.5, root_noise: float = 0.03,
                  heading_noise: float = 0.06, diffusion: float = 1.5, diffusion_decay: float = 0.75,
-                 velocity_damping: float = 0.7, init_layers: int | None = None, init_headings: int = 8,
-                 init_root_spread: float = 0.15,
-                 recover_below: float = 0.45, recover_after: int = 3, working_width: int = 160,
-                 body: ConeBodyModel | None = None):
+                 velocity_damping: float = 0.7, wide_noise: float = 0.0, state_jump: float = 0.02,
+                 init_layers: int | None = None, init_headings: int = 8, init_root_spread: float = 0.15,
+                 init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
+                 recover_after: int = 3, working_width: int = 160, body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
         if n_particles < 2:
@@ -197,7 +206,12 @@ class AnnealedParticleFilter:
             raise InputError("init_headings", f"must be at least 1, got {init_headings}")
         self.init_headings = int(init_headings)
         self.init_root_spread = float(init_root_spread)
+        self.wide_noise, self.init_wide_noise = float(wide_noise), float(init_wide_noise)
+        if not 0.0 <= state_jump <= 1.0:
+            raise InputError("state_jump", f"must be a probability, got {state_jump}")
+        self.state_jump = float(state_jump)
         self.recover_below, self.recover_after = float(recover_below), int(recover_after)
+        self.recover_rise = float(recover_rise)
         self.working_width = int(working_width)
         self.body = body if body is not None else ConeBodyModel(self.stature)
         self.likelihood = Likelihood(self.body)
@@ -226,12 +240,22 @@ class AnnealedParticleFilter:
         if covars.shape != (n_states, k, k):
             raise InputError("hmm.covars_", f"expected ({n_states}, {k}, {k}) or ({n_states}, {k}), got {covars.shape}")
         self._means = means
+        # Covariance of the whole motion: the states' Gaussians mixed with equal weights (each
+        # state stands for a similar share of the training frames; the stationary
+        # distribution of a left-to-right chain would put all weight on its last state).
+        spread = means - means.mean(axis=0)
+        total = covars.mean(axis=0) + spread.T @ spread / n_states
+        self._total_chol = np.linalg.cholesky(total + 1e-9 * np.trace(total) / k * np.eye(k))
         # Cholesky factors of the state covariances (tiny jitter keeps singular ones usable).
         jitter = 1e-9 * np.maximum(np.trace(covars, axis1=1, axis2=2) / k, 1e-12)
         self._chol = np.linalg.cholesky(covars + jitter[:, None, None] * np.eye(k))
-        self._cumulative = np.cumsum(transmat / transmat.sum(axis=1, keepdims=True), axis=1)
-        entry = 0.5 * startprob / startprob.sum() + 0.5 * _stationary(transmat)
-        self._entry_cumulative = np.cumsum(entry / entry.sum())
+        entry = 0.5 * startprob / startprob.sum() + 0.5 / n_states
+        self._entry_cumulative = np.cumsum(entry)
+        # Particles move along transmat_, or with probability state_jump to any state by the
+        # entry distribution: a trained transmat_ is often nearly deterministic, and a track
+        # that took a wrong branch would otherwise never reach the right states again.
+        moves = (1.0 - self.state_jump) * transmat / transmat.sum(axis=1, keepdims=True) + self.state_jump * entry
+        self._cumulative = np.cumsum(moves, axis=1)
         self.n_components, self.n_states = k, n_states
 
     # -- public API --------------------------------------------------------------------------
@@ -240,7 +264,11 @@ class AnnealedParticleFilter:
         """Forget the track: the next frame initialises from its silhouette. Re-seeds the generator."""
         self._rng = np.random.default_rng(self.random_state)
         self._initialised = False
-        self._low_frames = 0
+        self._low_frames = 0  # tracked frames in a row with a poor estimate
+        self._cost = 1.0  # cost of the last estimate
+        self._absent = 0  # empty frames in a row
+        self._patience = self.recover_after
+        self._costs: deque[float] = deque(maxlen=30)  # cost of each frame's estimate
         self._velocity = np.zeros(2)
         self._turn = 0.0
         self._last: TrackResult | None = None
@@ -256,20 +284,22 @@ class AnnealedParticleFilter:
         if obs.empty:
             if self._initialised:
                 self._predict()
-            self._low_frames += 1
+            self._absent += 1
             self._last = None
             self._velocity[:] = 0.0
             self._turn = 0.0
             return self._nobody()
-        if not self._initialised or self._low_frames >= self.recover_after:
+        if not self._initialised or self._absent >= self.recover_after:
             result = self._initialise_on(obs)
         else:
             self._predict()
-            self._anneal(obs, self.n_layers)
+            self._anneal(obs, self.n_layers, self.wide_noise)
             result = self._estimate(obs)
-            if result.confidence < self.recover_below and self._low_frames + 1 >= self.recover_after:
-                result = self._initialise_on(obs)
-        self._low_frames = self._low_frames + 1 if result.confidence < self.recover_below else 0
+            self._low_frames = self._low_frames + 1 if self._is_low(result.confidence, self._cost) else 0
+            if self._low_frames >= self._patience:
+                result = self._try_recovery(obs, result)
+        self._absent = 0
+        self._costs.append(self._cost)
         self._update_velocity(result)
         return result
 
@@ -296,16 +326,48 @@ class AnnealedParticleFilter:
         sectors = np.linspace(-np.pi, np.pi, self.init_headings, endpoint=False)
         for centre in sectors:
             self._scatter(obs, centre, np.pi / self.init_headings)
-            cost = self._anneal(obs, self.init_layers)
+            cost = self._anneal(obs, self.init_layers, self.init_wide_noise)
             if cost < best_cost:
                 best_cost = cost
-                best = (self.root, self.heading, self.coefficients, self.states, self.weights)
-        self.root, self.heading, self.coefficients, self.states, self.weights = best
+                best = self._particles()
+        self._restore(best)
         self._velocity[:] = 0.0
         self._turn = 0.0
         self._last = None
         self._initialised = True
+        self._low_frames = 0
+        self._patience = self.recover_after
+        self._costs.clear()
         return self._estimate(obs)
+
+    def _is_low(self, confidence: float, cost: float) -> bool:
+        """Whether a frame's estimate is poor: low ``confidence``, or ``cost`` well above this track's usual."""
+        if confidence < self.recover_below:
+            return True
+        return len(self._costs) >= 5 and cost > self.recover_rise * float(np.percentile(self._costs, 10))
+
+    def _try_recovery(self, obs: Observation, tracked: TrackResult) -> TrackResult:
+        """Re-initialise on ``obs``; keep whichever of the new and the tracked estimate fits better.
+
+        After a re-initialisation that found nothing better the next attempt waits twice as long.
+        """
+        kept = (self._particles(), self._velocity.copy(), self._turn, self._last, list(self._costs), self._cost)
+        patience = self._patience
+        found = self._initialise_on(obs)
+        if self._cost < kept[-1]:
+            return found
+        particles, self._velocity, self._turn, self._last, costs, self._cost = kept
+        self._restore(particles)
+        self._costs.extend(costs)
+        self._low_frames = 0
+        self._patience = 2 * patience
+        return tracked
+
+    def _particles(self):
+        return self.root, self.heading, self.coefficients, self.states, self.weights
+
+    def _restore(self, particles) -> None:
+        self.root, self.heading, self.coefficients, self.states, self.weights = particles
 
     def _scatter(self, obs: Observation, heading: float, heading_spread: float) -> None:
         """Spread the particles around the person the silhouette shows, facing ``heading ± heading_spread``."""
@@ -329,6 +391,13 @@ class AnnealedParticleFilter:
         expected = abs(uv[0, 1] - uv[1, 1])
         return 0.6 * expected <= pixel_height <= 1.4 * expected
 
+    def _wide_noise(self, amount: float) -> np.ndarray | float:
+        """Noise ``(P, K)`` with covariance ``amount²`` × the whole motion's covariance."""
+        if amount == 0.0:
+            return 0.0
+        z = self._rng.standard_normal((self.n_particles, self.n_components))
+        return amount * (z @ self._total_chol.T)
+
     def _state_noise(self, states: np.ndarray, scale: float) -> np.ndarray:
         """Noise ``(P, K)`` with covariance ``scale² × covars_[state]`` for each particle."""
         z = self._rng.standard_normal((len(states), 1, self.n_components))
@@ -345,20 +414,22 @@ class AnnealedParticleFilter:
         states = np.minimum(np.count_nonzero(self._cumulative[states] < draw[:, None], axis=1), self.n_states - 1)
         self.states = states
         self.coefficients = (self.coefficients + self.pull * (self._means[states] - self.coefficients)
-                             + self._state_noise(states, self.dynamics_noise))
+                             + self._state_noise(states, self.dynamics_noise) + self._wide_noise(self.wide_noise))
         self.root = self.root + self._velocity + self.root_noise * rng.standard_normal((n, 2))
         self.heading = self.heading + self._turn + self.heading_noise * rng.standard_normal(n)
         self.weights = np.full(n, 1.0 / n)
 
-    def _diffuse(self, scale: float) -> None:
+    def _diffuse(self, scale: float, wide: float) -> None:
         n, rng = self.n_particles, self._rng
-        self.coefficients = self.coefficients + self._state_noise(self.states, scale * self.dynamics_noise)
+        self.coefficients = (self.coefficients + self._state_noise(self.states, scale * self.dynamics_noise)
+                             + self._wide_noise(scale * wide))
         self.root = self.root + (scale * self.root_noise) * rng.standard_normal((n, 2))
         self.heading = self.heading + (scale * self.heading_noise) * rng.standard_normal(n)
 
-    def _anneal(self, obs: Observation, n_layers: int) -> float:
+    def _anneal(self, obs: Observation, n_layers: int, wide: float) -> float:
         """Run ``n_layers`` annealing layers on ``obs``; leaves the final layer's weights.
 
+        ``wide``: the whole-motion noise of the layer-1 diffusion (see ``wide_noise``).
         Returns the final layer's weighted mean cost.
         """
         scale = self.diffusion
@@ -371,7 +442,7 @@ class AnnealedParticleFilter:
                 keep = systematic_resample(self.weights, self._rng)
                 self.root, self.heading = self.root[keep], self.heading[keep]
                 self.coefficients, self.states = self.coefficients[keep], self.states[keep]
-                self._diffuse(scale)
+                self._diffuse(scale, wide)
                 scale *= self.diffusion_decay
         return float(self.weights @ cost)
 
@@ -384,6 +455,7 @@ class AnnealedParticleFilter:
         coefficients = w @ self.coefficients
         state = int(np.argmax(np.bincount(self.states, weights=w, minlength=self.n_states)))
         terms = self.likelihood.terms(pose[None], obs)
+        self._cost = float(terms.total[0])
         confidence = float(np.clip(terms.coverage[0] * (1.0 - terms.inside[0]), 0.0, 1.0))
         return TrackResult(pose, root, heading, coefficients, state, confidence)
 
