@@ -31,19 +31,25 @@ from __future__ import annotations
 import json
 import os
 import platform
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from pipeline import skeleton
-from pipeline.mocap.synth import synthesize
-from pipeline.models import features
-from pipeline.models.hmm import GaussianHMM
-from pipeline.models.pca import PCA
-from pipeline.vision.apf import AnnealedParticleFilter
-from pipeline.vision.body_model import Likelihood, Observation, cost_reference
-from pipeline.vision.camera import Camera
-from pipeline.vision.render import project_silhouette
+# Run as ``python bench/apf.py`` the script's folder comes first on the path, and
+# bench/pipeline.py would shadow the pipeline package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pipeline import skeleton  # noqa: E402
+from pipeline.mocap.synth import synthesize  # noqa: E402
+from pipeline.models import features  # noqa: E402
+from pipeline.models.hmm import GaussianHMM  # noqa: E402
+from pipeline.models.pca import PCA  # noqa: E402
+from pipeline.vision.apf import AnnealedParticleFilter  # noqa: E402
+from pipeline.vision.body_model import Likelihood, Observation, cost_reference  # noqa: E402
+from pipeline.vision.camera import Camera  # noqa: E402
+from pipeline.vision.render import project_silhouette  # noqa: E402
 
 SIZES = ((320, 240), (640, 480))
 N_LAYERS = 10
