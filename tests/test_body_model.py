@@ -39,11 +39,14 @@ def test_vectorised_cost_equals_the_per_cone_reference(scene):
     poses = pose[None] + rng.normal(0.0, 0.08, (40, 14, 3))
     poses[0] = pose
     poses[1] = pose + np.array([5.0, 0.0, 0.0])  # far outside the image
-    terms = bm.Likelihood(body).terms(poses, obs)
+    likelihood = bm.Likelihood(body)
+    terms = likelihood.terms(poses, obs)
     reference = np.array([bm.cost_reference(p, obs, body) for p in poses])
     np.testing.assert_allclose(terms.total, reference, atol=1e-6)
     assert bm.cost(poses, obs, body) == pytest.approx(terms.total, abs=1e-12)
     assert len(np.unique(np.round(reference, 6))) > 30  # the poses really differ
+    # Without the far pose every point lies on the padded maps: the path without clamping.
+    np.testing.assert_allclose(likelihood(np.delete(poses, 1, axis=0), obs), np.delete(reference, 1), atol=1e-6)
 
 
 def test_the_true_pose_costs_least(scene):
