@@ -30,6 +30,12 @@ import warnings
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+# The repository first: this folder's bench/pipeline.py would otherwise shadow the package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import numpy as np  # noqa: E402
 from hmmlearn import hmm as hmmlearn_hmm  # noqa: E402
 

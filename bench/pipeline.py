@@ -23,6 +23,7 @@ from pathlib import Path
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
+# The repository first: this very file is named pipeline.py and would shadow the package.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.graph import run_sequential  # noqa: E402

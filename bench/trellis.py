@@ -1,8 +1,19 @@
-"""Trellis speed: offline generate (viterbi, paper) and online per-frame cost vs a nearest-neighbour copy baseline."""
-import json, time
-import numpy as np
-from pipeline.models.trellis import TrellisGenerator
-from pipeline.models.online import OnlineTrellis
+"""Trellis speed: offline generate (viterbi, paper) and online per-frame cost vs a nearest-neighbour copy baseline.
+
+Synthetic features (T input frames, N training frames in 4 takes, K candidates). Prints one JSON object.
+"""
+import json
+import sys
+import time
+from pathlib import Path
+
+# The repository first: this folder's bench/pipeline.py would otherwise shadow the package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from pipeline.models.online import OnlineTrellis  # noqa: E402
+from pipeline.models.trellis import TrellisGenerator  # noqa: E402
 T, N, K, Da, Db, lag = 300, 600, 32, 24, 42, 10
 rng = np.random.default_rng(0)
 s = np.concatenate([0.1 * np.arange(150) + i for i in range(4)])
