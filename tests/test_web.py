@@ -88,7 +88,9 @@ def browser():
         browser = p.chromium.launch(
             executable_path=CHROMIUM, headless=True,
             args=["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--autoplay-policy=no-user-gesture-required"],
+                  "--disable-component-update", "--disable-sync", "--autoplay-policy=no-user-gesture-required",
+                  # a synthetic webcam (a moving test pattern) for the live mode, no permission prompt
+                  "--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream"],
         )
         yield browser
         browser.close()
@@ -170,4 +172,21 @@ def test_a_rejected_upload_shows_the_service_message(server, browser, tmp_path, 
     message = page.inner_text("#message")
     assert "rejected" in message and "video" in message
     page.screenshot(path=str(screenshots / "viewer-rejected.png"))
+    page.close()
+
+
+def test_live_mode_sends_webcam_frames_and_gets_answers(server, browser, screenshots):
+    page = browser.new_page()
+    errors = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(server)
+    page.wait_for_function("document.querySelectorAll('#model option').length >= 3", timeout=20_000)
+    page.click("#live-toggle")
+    # the server answers every frame it processes: first while it learns the background
+    page.wait_for_function("document.getElementById('frame-label').textContent.startsWith('live frame')", timeout=60_000)
+    first = page.inner_text("#frame-label")
+    page.wait_for_function(f"document.getElementById('frame-label').textContent !== {first!r}", timeout=30_000)
+    page.screenshot(path=str(screenshots / "viewer-live.png"))
+    page.click("#live-toggle")  # stop
+    assert not errors, errors
     page.close()

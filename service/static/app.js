@@ -162,6 +162,7 @@ async function startLive() {
   catch (e) { say(`No webcam: ${e.message}`, "error"); return; }
   const video = $("webcam");
   video.srcObject = stream;
+  video.hidden = false;
   const socket = new WebSocket(wsUrl(`/v1/live?model=${encodeURIComponent($("model").value)}`));
   socket.binaryType = "arraybuffer";
   const canvas = document.createElement("canvas");
@@ -185,7 +186,8 @@ async function startLive() {
     const r = decode(new Uint8Array(event.data));
     if (r.type === "error") { say(`Live: ${r.message}`, "error"); return; }
     view.show(r.a_pose, r.b_pose);
-    $("frame-label").textContent = `live frame ${r.frame} (dropped ${r.dropped})`;
+    const phase = r.learning ? "learning the background" : r.a_pose ? "tracking" : "no one in view";
+    $("frame-label").textContent = `live frame ${r.frame}: ${phase} (dropped ${r.dropped})`;
   };
   socket.onclose = event => { if (state.live) say(`Live connection closed${event.reason ? `: ${event.reason}` : ""}.`, "error"); stopLive(); };
 }
@@ -195,6 +197,7 @@ function stopLive() {
   const { stream, socket, timer } = state.live;
   state.live = null;
   clearInterval(timer);
+  $("webcam").hidden = true;
   stream.getTracks().forEach(t => t.stop());
   socket.close();
 }
