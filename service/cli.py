@@ -119,9 +119,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", default=None, help="camera.json (default: the documented default camera)")
     p.add_argument("--layers", type=_positive_int, default=10)
     p.add_argument("--particles", type=_positive_int, default=256)
-    p.add_argument("--background-frames", type=_positive_int, default=None, help="learn the background from the first N frames")
+    p.add_argument("--background-frames", type=_positive_int, default=None,
+                   help="learn the background from the first N frames (default: a robust median over the whole video)")
+    p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
+    p.add_argument("--max-frames", type=_positive_int, default=None, help="track only the first N frames")
+    p.add_argument("--calibrate", action="store_true", help="estimate the camera from the people in the video first (see vfriend calibrate)")
+    p.add_argument("--stature", type=float, default=1.7, help="with --calibrate: the people's assumed height, metres (default 1.7)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output POSES.npz")
+    p = _command(sub, "calibrate", "service.commands.tracking:calibrate",
+                 "estimate the camera (height, pitch, field of view) from people walking and standing in a video")
+    p.add_argument("video")
+    p.add_argument("--stature", type=float, default=1.7, help="the people's assumed height, metres (default 1.7)")
+    p.add_argument("--background-frames", type=_positive_int, default=None,
+                   help="learn the background from the first N frames (default: a robust median over the whole video)")
+    p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
+    p.add_argument("--max-frames", type=_positive_int, default=None, help="look at only the first N frames")
+    p.add_argument("--out", required=True, help="output camera.json")
 
     # --- evaluation -------------------------------------------------------------------------
     ev = sub.add_parser("eval", help="measure quality").add_subparsers(dest="eval_command", required=True, metavar="COMMAND")
@@ -138,11 +152,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True)
     p.add_argument("--motion", nargs="+", required=True, metavar="PATH", help=DATA_HELP)
     p.add_argument("--person", choices=("A", "B"), default=None, help="which person of a pair to render (default: B for a BVH pair, else A)")
+    p.add_argument("--take", type=_non_negative_int, default=0, help="which take of a multi-take file (default 0)")
     p.add_argument("--size", type=_size, default=(320, 240))
     p.add_argument("--layers", type=_positive_int, default=10)
     p.add_argument("--particles", type=_positive_int, default=256)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seeds the rendering and the tracker; synth:ACTION takes use seed + 1000 (not the training takes)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default and only format)")
     p = _command(ev, "background", "service.commands.background:eval_background", "F1 and speed of the background subtraction methods")
     p.add_argument("--json", action="store_true")
 

@@ -1,0 +1,106 @@
+"""``vfriend track``, ``vfriend eval tracking`` and ``vfriend calibrate``: the tracker on its own.
+
+- ``track``: background subtraction and the annealed particle filter over a video, as the
+  pipeline runs them, writing ``POSES.npz`` (:meth:`pipeline.tracking.TrackedSequence.save`)
+  and printing a one-line JSON summary.
+- ``eval tracking``: renders a motion through the default camera onto a procedural room,
+  tracks it and prints its 3D error against the rendered truth
+  (:func:`pipeline.tracking.evaluate_tracking`). Synthesised motion (``synth:ACTION``) is
+  drawn with seed ``--seed`` + :data:`service.commands.models.TEST_SEED_OFFSET`, so a model
+  trained on ``--data synth:ACTION`` (seed 0) is tested on takes it did not see.
+- ``calibrate``: the camera of a video from the silhouettes of the people in it
+  (:func:`pipeline.vision.calibrate.calibrate_video`), written as ``camera.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from pipeline.errors import InputError
+
+
+def _load_bundle(path: str):
+    from pipeline.models.bundle import ModelBundle
+    from pipeline.stages import check_bundle
+
+    bundle = ModelBundle.load(path)
+    try:
+        check_bundle(bundle)
+    except InputError as exc:
+        raise InputError(path, exc.problem) from None
+    return bundle
+
+
+def _check_output(path: str) -> Path:
+    out = Path(path)
+    if out.is_dir():
+        raise InputError(out, "is a folder; expected a file name to write")
+    if not out.parent.is_dir():
+        raise InputError(out, f"the output folder {out.parent} does not exist")
+    return out
+
+
+def track(args) -> int:
+    from pipeline.stages import PipelineOptions
+    from pipeline.tracking import track_video
+    from pipeline.vision.camera import Camera
+    from pipeline.vision.video import probe
+
+    from .run import ProgressBar
+
+    out = _check_output(args.out)
+    if args.calibrate and args.camera is not None:
+        raise InputError("--calibrate", "give either --camera or --calibrate, not both")
+    info = probe(args.video)
+    bundle = _load_bundle(args.model)
+    camera = Camera.load(args.camera) if args.camera is not None else None
+    calibration = None
+    if args.calibrate:
+        from pipeline.vision.calibrate import calibrate_video
+
+        camera, calibration = calibrate_video(args.video, stature=args.stature, background_frames=args.background_frames,
+                                              background_clip=args.background_clip)
+    options = PipelineOptions(layers=args.layers, particles=args.particles, seed=args.seed,
+                              background_frames=args.background_frames, background_clip=args.background_clip,
+                              max_frames=args.max_frames)
+    bar = ProgressBar(min(info.frames, args.max_frames or info.frames))
+    try:
+        result = track_video(args.video, bundle, options, camera=camera, progress=lambda done: bar(done, {}))
+    finally:
+        bar.close()
+    result.save(out)
+    summary = {**result.summary(), "out": str(out)}
+    if calibration is not None:
+        summary["camera"] = {k: calibration[k] for k in ("height_m", "pitch_deg", "fov_deg")}
+    print(json.dumps(summary))
+    return 0
+
+
+def eval_tracking(args) -> int:
+    from pipeline.tracking import choose_motion, evaluate_tracking
+
+    from .models import TEST_SEED_OFFSET
+
+    width, height = args.size
+    if width % 2 or height % 2:
+        raise InputError("--size", f"width and height must be even (as for render-actor's video), got {width}x{height}")
+    bundle = _load_bundle(args.model)
+    motion, person = choose_motion(args.motion, person=args.person, take=args.take, fps=bundle.fps,
+                                   synth_seed=args.seed + TEST_SEED_OFFSET)
+    result = evaluate_tracking(bundle, motion, size=(width, height), layers=args.layers, particles=args.particles,
+                               seed=args.seed)
+    result.update(motion=" ".join(args.motion), person=person, take=args.take, model=str(args.model))
+    print(json.dumps(result))
+    return 0
+
+
+def calibrate(args) -> int:
+    from pipeline.vision.calibrate import calibrate_video
+
+    out = _check_output(args.out)
+    camera, report = calibrate_video(args.video, stature=args.stature, background_frames=args.background_frames,
+                                     background_clip=args.background_clip, max_frames=args.max_frames)
+    camera.save(out)
+    print(json.dumps({**report, "out": str(out)}))
+    return 0
