@@ -19,7 +19,7 @@ from pathlib import Path
 from fastapi import UploadFile
 
 from pipeline.errors import InputError
-from pipeline.vision.video import COUNT_SLACK_FRAMES, COUNT_TOLERANCE, VideoInfo, count_frames, probe
+from pipeline.vision.video import COUNT_SLACK_FRAMES, COUNT_TOLERANCE, VideoInfo, container_name, count_frames, probe
 
 from .settings import Settings
 
@@ -34,12 +34,8 @@ FORM_OVERHEAD_BYTES = 64 * 1024
 #: closed after the answer.
 DRAIN_LIMIT_BYTES = 64 * 1024 * 1024
 
-#: Container signatures of the video formats the service accepts: (offset, bytes, name).
-VIDEO_SIGNATURES = (
-    (4, b"ftyp", "MP4/QuickTime"),
-    (0, b"\x1a\x45\xdf\xa3", "Matroska/WebM"),
-    (0, b"RIFF", "AVI"),
-)
+#: The containers the service accepts (as :func:`pipeline.vision.video.container_name` names them).
+ACCEPTED_CONTAINERS = ("MP4/QuickTime", "Matroska/WebM", "AVI")
 
 
 class UploadTooLarge(ValueError):
@@ -148,16 +144,6 @@ class VideoRejected(Exception):
     message: str
 
 
-def container_of(path: Path) -> str | None:
-    """The accepted container the file's first bytes announce, or None."""
-    with open(path, "rb") as f:
-        head = f.read(16)
-    for offset, signature, name in VIDEO_SIGNATURES:
-        if head[offset : offset + len(signature)] == signature:
-            return name
-    return None
-
-
 def check_video(path: Path, settings: Settings) -> VideoInfo:
     """Check an uploaded video by decoding it; the frame count returned is the decoded one.
 
@@ -171,8 +157,8 @@ def check_video(path: Path, settings: Settings) -> VideoInfo:
     """
     if path.stat().st_size == 0:
         raise VideoRejected(415, "unsupported_video", "video: the file is empty (0 bytes), expected a video")
-    container = container_of(path)
-    if container is None:
+    container = container_name(path)
+    if container not in ACCEPTED_CONTAINERS:
         raise VideoRejected(415, "unsupported_video", "video: not a video file (expected MP4/QuickTime, "
                                                       "Matroska/WebM or AVI; its first bytes match none)")
     try:

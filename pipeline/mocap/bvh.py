@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import skeleton
 from ..errors import InputError
+from .tokens import parse_floats
 from ..motion import Interaction, Motion
 
 #: Metres per CMU BVH unit: the cgspeed conversion stores lengths in inches × 0.45.
@@ -131,25 +132,6 @@ class _Lines:
         raise InputError(self.path, f"file ends early: expected {expected}", line=len(self.lines) or None)
 
 
-def _floats(path: str, tokens: list[str], line: int, what: str) -> list[float]:
-    try:
-        values = [float(t) for t in tokens]
-    except ValueError:
-        bad = next(t for t in tokens if not _is_float(t))
-        raise InputError(path, f"bad number {bad!r} in {what}", line=line) from None
-    if not all(np.isfinite(values)):
-        raise InputError(path, f"non-finite number in {what}", line=line)
-    return values
-
-
-def _is_float(token: str) -> bool:
-    try:
-        float(token)
-        return True
-    except ValueError:
-        return False
-
-
 def _read_text(path: str | Path) -> str:
     path = Path(path)
     try:
@@ -213,7 +195,7 @@ def _read_hierarchy(lines: _Lines) -> BvhHierarchy:
         if keyword == "OFFSET":
             if len(tokens) != 4:
                 raise InputError(path, "expected OFFSET x y z inside a joint", line=line)
-            offsets[current] = _floats(path, tokens[1:], line, "OFFSET")
+            offsets[current] = parse_floats(path, tokens[1:], line, "OFFSET")
         elif keyword == "CHANNELS":
             if is_end[current]:
                 raise InputError(path, "CHANNELS in an End Site (End Sites have none)", line=line)
@@ -267,7 +249,7 @@ def _read_motion(lines: _Lines, n_channels: int) -> tuple[float, np.ndarray]:
     tokens, line = lines.next("Frame Time: t")
     if len(tokens) != 3 or [t.lower() for t in tokens[:2]] != ["frame", "time:"]:
         raise InputError(path, f"expected 'Frame Time: seconds', found {' '.join(tokens)!r}", line=line)
-    frame_time = _floats(path, tokens[2:], line, "Frame Time")[0]
+    frame_time = parse_floats(path, tokens[2:], line, "Frame Time")[0]
     if not frame_time > 0:
         raise InputError(path, f"Frame Time must be positive, got {frame_time}", line=line)
 
@@ -279,7 +261,7 @@ def _read_motion(lines: _Lines, n_channels: int) -> tuple[float, np.ndarray]:
             raise InputError(path, f"truncated: {f} of {n_frames} frame lines", line=len(lines.lines)) from None
         if len(tokens) != n_channels:
             raise InputError(path, f"frame {f + 1} has {len(tokens)} values, the hierarchy has {n_channels} channels", line=line)
-        values[f] = _floats(path, tokens, line, f"frame {f + 1}")
+        values[f] = parse_floats(path, tokens, line, f"frame {f + 1}")
     extra = next((i + 1 for i in range(lines.pos, len(lines.lines)) if lines.lines[i].strip()), None)
     if extra is not None:
         raise InputError(path, f"more frame lines than 'Frames: {n_frames}' declares", line=extra)

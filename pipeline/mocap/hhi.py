@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .tokens import parse_floats
 from ..motion import Interaction, Motion
 from .bvh import resample
 
@@ -107,14 +108,7 @@ def read_user_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             raise InputError(path, f"joint count {tokens[1]!r}, expected {N_FILE_JOINTS}", line=number)
         if len(tokens) != expected:
             raise InputError(path, f"{len(tokens)} values, expected {expected} (dt, {N_FILE_JOINTS}, then {N_FILE_JOINTS} × x y z)", line=number)
-        try:
-            values = [float(t) for t in tokens]
-        except ValueError:
-            bad = next(t for t in tokens if not _is_float(t))
-            raise InputError(path, f"bad number {bad!r}", line=number) from None
-        if not np.isfinite(values).all():
-            raise InputError(path, "non-finite number", line=number)
-        rows.append(values)
+        rows.append(parse_floats(path, tokens, number))
         numbers.append(number)
     if not rows:
         raise InputError(path, "empty file: no frames")
@@ -130,14 +124,6 @@ def _is_count(token: str) -> bool:
     """True where the joint-count field says 8 (written as "8" or "8.0")."""
     try:
         return float(token) == N_FILE_JOINTS
-    except ValueError:
-        return False
-
-
-def _is_float(token: str) -> bool:
-    try:
-        float(token)
-        return True
     except ValueError:
         return False
 

@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .hmm import GaussianHMM, _get, _key, as_frames, check_lengths, floor_covariances, select_n_states
+from .arrays import array_key, get_array
+from .hmm import GaussianHMM, as_frames, check_lengths, floor_covariances, select_n_states
 
 __all__ = ["DualHMM", "select_n_states"]
 
@@ -122,28 +123,28 @@ class DualHMM:
 
     def to_arrays(self, prefix: str = "dual") -> dict[str, np.ndarray]:
         """A's model under ``"{prefix}.a.*"``, B's Gaussians as ``"{prefix}.means_b"``/``"{prefix}.covars_b"``."""
-        arrays = self._fitted().to_arrays(_key(prefix, "a"))
-        arrays[_key(prefix, "means_b")] = self.means_b_
-        arrays[_key(prefix, "covars_b")] = self.covars_b_
+        arrays = self._fitted().to_arrays(array_key(prefix, "a"))
+        arrays[array_key(prefix, "means_b")] = self.means_b_
+        arrays[array_key(prefix, "covars_b")] = self.covars_b_
         return arrays
 
     @classmethod
     def from_arrays(cls, arrays, prefix: str = "dual") -> "DualHMM":
         """Rebuild a model saved by :meth:`to_arrays` (``arrays``: a dict or an ``NpzFile``)."""
-        hmm_a = GaussianHMM.from_arrays(arrays, _key(prefix, "a"))
+        hmm_a = GaussianHMM.from_arrays(arrays, array_key(prefix, "a"))
         model = cls(
             n_states=hmm_a.n_states, covariance_type=hmm_a.covariance_type, covariance_floor=hmm_a.covariance_floor
         )
         model.hmm_a_ = hmm_a
-        model.means_b_ = _get(arrays, prefix, "means_b").astype(float)
-        model.covars_b_ = _get(arrays, prefix, "covars_b").astype(float)
+        model.means_b_ = get_array(arrays, prefix, "means_b").astype(float)
+        model.covars_b_ = get_array(arrays, prefix, "covars_b").astype(float)
         n_states = hmm_a.n_states
         if model.means_b_.ndim != 2 or model.means_b_.shape[0] != n_states:
-            raise InputError(_key(prefix, "means_b"), f"expected shape ({n_states}, Db), got {model.means_b_.shape}")
+            raise InputError(array_key(prefix, "means_b"), f"expected shape ({n_states}, Db), got {model.means_b_.shape}")
         db = model.means_b_.shape[1]
         expected = (n_states, db, db) if model.covariance_type == "full" else (n_states, db)
         if model.covars_b_.shape != expected:
-            raise InputError(_key(prefix, "covars_b"), f"expected shape {expected}, got {model.covars_b_.shape}")
+            raise InputError(array_key(prefix, "covars_b"), f"expected shape {expected}, got {model.covars_b_.shape}")
         return model
 
     def _fitted(self) -> GaussianHMM:

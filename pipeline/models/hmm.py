@@ -61,6 +61,7 @@ from scipy.cluster.vq import kmeans2
 from scipy.special import logsumexp
 
 from ..errors import InputError
+from .arrays import array_key, get_array
 
 COVARIANCE_TYPES = ("full", "diag")
 INITS = ("random", "kmeans")
@@ -73,19 +74,6 @@ _KMEANS_RUNS = 10
 _PRODUCTS_LIMIT = 1 << 23
 #: ... beyond it, form the weighted second moments this many frames at a time.
 _CHUNK = 2048
-
-
-def _key(prefix: str, name: str) -> str:
-    """Array name ``"{prefix}.{name}"`` (just ``name`` for an empty prefix)."""
-    prefix = prefix.rstrip(".")
-    return f"{prefix}.{name}" if prefix else name
-
-
-def _get(arrays, prefix: str, name: str) -> np.ndarray:
-    key = _key(prefix, name)
-    if key not in arrays:
-        raise InputError(key, "missing from the model arrays")
-    return np.asarray(arrays[key])
 
 
 # -- input checks -----------------------------------------------------------------------------
@@ -625,34 +613,34 @@ class GaussianHMM:
         """The parameters as named arrays ``"{prefix}.startprob"`` etc., for ``np.savez``."""
         startprob, transmat, means, covars = self._parameters()
         return {
-            _key(prefix, "startprob"): startprob,
-            _key(prefix, "transmat"): transmat,
-            _key(prefix, "means"): means,
-            _key(prefix, "covars"): covars,
-            _key(prefix, "covariance_type"): np.asarray(self.covariance_type),
-            _key(prefix, "covariance_floor"): np.asarray(float(self.covariance_floor)),
+            array_key(prefix, "startprob"): startprob,
+            array_key(prefix, "transmat"): transmat,
+            array_key(prefix, "means"): means,
+            array_key(prefix, "covars"): covars,
+            array_key(prefix, "covariance_type"): np.asarray(self.covariance_type),
+            array_key(prefix, "covariance_floor"): np.asarray(float(self.covariance_floor)),
         }
 
     @classmethod
     def from_arrays(cls, arrays, prefix: str = "hmm") -> "GaussianHMM":
         """Rebuild a model saved by :meth:`to_arrays` (``arrays``: a dict or an ``NpzFile``)."""
-        covariance_type = str(_get(arrays, prefix, "covariance_type"))
+        covariance_type = str(get_array(arrays, prefix, "covariance_type"))
         if covariance_type not in COVARIANCE_TYPES:
-            raise InputError(_key(prefix, "covariance_type"), f"must be one of {COVARIANCE_TYPES}, got {covariance_type!r}")
-        startprob = _get(arrays, prefix, "startprob").astype(float)
+            raise InputError(array_key(prefix, "covariance_type"), f"must be one of {COVARIANCE_TYPES}, got {covariance_type!r}")
+        startprob = get_array(arrays, prefix, "startprob").astype(float)
         model = cls(
             n_states=len(startprob) if startprob.ndim == 1 else -1,
             covariance_type=covariance_type,
-            covariance_floor=float(_get(arrays, prefix, "covariance_floor")),
+            covariance_floor=float(get_array(arrays, prefix, "covariance_floor")),
         )
         model.startprob_ = startprob
-        model.transmat_ = _get(arrays, prefix, "transmat").astype(float)
-        model.means_ = _get(arrays, prefix, "means").astype(float)
-        model.covars_ = _get(arrays, prefix, "covars").astype(float)
+        model.transmat_ = get_array(arrays, prefix, "transmat").astype(float)
+        model.means_ = get_array(arrays, prefix, "means").astype(float)
+        model.covars_ = get_array(arrays, prefix, "covars").astype(float)
         try:
             model._parameters()
         except InputError as error:
-            raise InputError(_key(prefix, error.source.rstrip("_")), error.problem) from None
+            raise InputError(array_key(prefix, error.source.rstrip("_")), error.problem) from None
         return model
 
 

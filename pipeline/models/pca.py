@@ -13,19 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-
-
-def _key(prefix: str, name: str) -> str:
-    """Array name ``"{prefix}.{name}"`` (just ``name`` for an empty prefix)."""
-    prefix = prefix.rstrip(".")
-    return f"{prefix}.{name}" if prefix else name
-
-
-def _get(arrays, prefix: str, name: str) -> np.ndarray:
-    key = _key(prefix, name)
-    if key not in arrays:
-        raise InputError(key, "missing from the model arrays")
-    return np.asarray(arrays[key])
+from .arrays import array_key, get_array
 
 
 class PCA:
@@ -106,25 +94,25 @@ class PCA:
         """The fitted model as named arrays ``"{prefix}.mean"`` etc., for ``np.savez``."""
         self._fitted()
         return {
-            _key(prefix, "mean"): self.mean_,
-            _key(prefix, "components"): self.components_,
-            _key(prefix, "explained_variance"): self.explained_variance_,
-            _key(prefix, "explained_variance_ratio"): self.explained_variance_ratio_,
-            _key(prefix, "energy"): np.asarray(float(self.energy)),
+            array_key(prefix, "mean"): self.mean_,
+            array_key(prefix, "components"): self.components_,
+            array_key(prefix, "explained_variance"): self.explained_variance_,
+            array_key(prefix, "explained_variance_ratio"): self.explained_variance_ratio_,
+            array_key(prefix, "energy"): np.asarray(float(self.energy)),
         }
 
     @classmethod
     def from_arrays(cls, arrays, prefix: str = "pca") -> "PCA":
         """Rebuild a model saved by :meth:`to_arrays` (``arrays``: a dict or an ``NpzFile``)."""
-        pca = cls(energy=float(_get(arrays, prefix, "energy")))
-        pca.mean_ = _get(arrays, prefix, "mean").astype(float)
-        pca.components_ = _get(arrays, prefix, "components").astype(float)
-        pca.explained_variance_ = _get(arrays, prefix, "explained_variance").astype(float)
-        pca.explained_variance_ratio_ = _get(arrays, prefix, "explained_variance_ratio").astype(float)
+        pca = cls(energy=float(get_array(arrays, prefix, "energy")))
+        pca.mean_ = get_array(arrays, prefix, "mean").astype(float)
+        pca.components_ = get_array(arrays, prefix, "components").astype(float)
+        pca.explained_variance_ = get_array(arrays, prefix, "explained_variance").astype(float)
+        pca.explained_variance_ratio_ = get_array(arrays, prefix, "explained_variance_ratio").astype(float)
         k = pca.components_.shape[0] if pca.components_.ndim == 2 else -1
         if (pca.mean_.ndim != 1 or k < 1 or pca.components_.shape[1] != pca.mean_.shape[0]
                 or pca.explained_variance_.shape != (k,) or pca.explained_variance_ratio_.shape != (k,)):
-            raise InputError(_key(prefix, "components"),
+            raise InputError(array_key(prefix, "components"),
                              f"inconsistent shapes: mean {pca.mean_.shape}, components {pca.components_.shape}, "
                              f"explained_variance {pca.explained_variance_.shape}")
         pca.n_components_ = k

@@ -74,7 +74,7 @@ class VideoInfo:
     duration_s: float
 
 
-def _container_name(path: Path) -> str | None:
+def container_name(path: PathLikeStr) -> str | None:
     """The container format the file's first bytes announce, or None if none is recognised."""
     with open(path, "rb") as f:
         head = f.read(16)
@@ -96,7 +96,7 @@ def _open(path: PathLikeStr) -> tuple[Path, cv2.VideoCapture]:
     capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
     if not capture.isOpened():
         capture.release()
-        container = _container_name(path)
+        container = container_name(path)
         if container is None:
             raise InputError(path, "is not a video file OpenCV can read (no known container signature in its first bytes)")
         raise InputError(
