@@ -217,20 +217,27 @@ class RenderStage(Stage):
 
     name = "render"
 
-    def __init__(self, camera: Camera, stature: float | None, overlay_skeleton: bool = False):
+    def __init__(self, camera: Camera, stature: float | None, overlay_skeleton: bool = False,
+                 a_stature: float | None = None):
         from .vision.render import BodyColours
 
         self.camera = camera
-        self.stature = stature
+        self.stature = stature  # the friend's
+        self.a_stature = a_stature  # the tracked person's (None: from the pose)
         self.overlay_skeleton = overlay_skeleton
         self.colours = BodyColours(shirt=(214, 120, 40), trousers=(50, 54, 70))
 
     def _person_depth(self, frame: Frame) -> np.ndarray | None:
-        """Depth of the real person: their tracked pelvis depth over their silhouette."""
+        """Depth of the real person over their silhouette: the tracked body's surface where its
+        model covers the silhouette, the tracked pelvis depth on the rest of it."""
+        from .vision.render import body_depth
+
         if frame.silhouette is None or frame.a_pose is None or not np.isfinite(frame.a_pose).all():
             return None
-        _, depth = self.camera.project(skeleton.pelvis(frame.a_pose))
-        return np.where(frame.silhouette, np.float32(depth), np.float32(np.inf))
+        _, pelvis_depth = self.camera.project(skeleton.pelvis(frame.a_pose))
+        model = body_depth(frame.a_pose, self.camera, self.a_stature)
+        depth = np.where(np.isfinite(model), model, np.float32(pelvis_depth))
+        return np.where(frame.silhouette, depth, np.float32(np.inf)).astype(np.float32)
 
     def process(self, frame: Frame) -> list[Frame]:
         from .vision.render import render_body, soft_shadow
@@ -364,7 +371,7 @@ def _build(video_path: Path, bundle, out_dir: Path, options: PipelineOptions, st
         BackgroundStage(subtractor),
         tracker,
         TrellisStage(bundle, options.lag, poses),
-        RenderStage(camera, stature, options.overlay_skeleton),
+        RenderStage(camera, skeleton.height(bundle.b_poses), options.overlay_skeleton, a_stature=stature),
         EncodeSink(out_dir, info.fps, size),
     ]
     return info, size, stages, tracker, poses

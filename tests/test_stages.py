@@ -218,3 +218,30 @@ def test_a_model_for_another_joint_set_is_refused(clip, tmp_path):
     small = train_model(upper, n_states=3)
     with pytest.raises(InputError, match="14-vertex"):
         asyncio.run(run_pipeline(clip["video"], small, tmp_path, options(clip)))
+
+
+def test_the_friend_hides_behind_the_real_person_when_farther():
+    from pipeline import skeleton
+    from pipeline.stages import Frame, RenderStage
+    from pipeline.vision.render import project_silhouette
+
+    camera = Camera.default(160, 120)
+    person = skeleton.rest_pose(1.75, root=(0.0, 0.0), heading=0.0)
+    behind = skeleton.rest_pose(1.75, root=(0.1, -1.5), heading=np.pi)
+    in_front = skeleton.rest_pose(1.75, root=(0.1, 1.5), heading=np.pi)
+    image = np.full((120, 160, 3), 90, np.uint8)
+    silhouette = project_silhouette(person, camera)
+    stage = RenderStage(camera, 1.75, a_stature=1.75)
+
+    def composite(friend):
+        frame = Frame(0, 0.0, image.copy(), silhouette=silhouette, a_pose=person, b_pose=friend)
+        return stage.process(frame)[0].composite
+
+    back = composite(behind)
+    overlap = silhouette & project_silhouette(behind, camera)
+    assert overlap.sum() > 50
+    assert (back[overlap] == image[overlap]).all()  # hidden where the person stands
+    assert (back[~silhouette] != image[~silhouette]).any()  # drawn elsewhere
+    front = composite(in_front)
+    overlap = silhouette & project_silhouette(in_front, camera)
+    assert (front[overlap] != image[overlap]).any(axis=-1).mean() > 0.9  # drawn over the person
