@@ -184,7 +184,8 @@ class AnnealedParticleFilter:
                  velocity_damping: float = 0.7, wide_noise: float = 0.0, state_jump: float = 0.02,
                  init_layers: int | None = None, init_headings: int = 8, init_root_spread: float = 0.15,
                  init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
-                 recover_after: int = 3, working_width: int = 160, body: ConeBodyModel | None = None):
+                 recover_after: int = 3, working_width: int = 160, opening: int = 3,
+                 body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
         if n_particles < 2:
@@ -213,6 +214,7 @@ class AnnealedParticleFilter:
         self.recover_below, self.recover_after = float(recover_below), int(recover_after)
         self.recover_rise = float(recover_rise)
         self.working_width = int(working_width)
+        self.opening = int(opening)
         self.body = body if body is not None else ConeBodyModel(self.stature)
         self.likelihood = Likelihood(self.body)
         self._check_models()
@@ -280,7 +282,8 @@ class AnnealedParticleFilter:
 
     def step(self, silhouette: np.ndarray) -> TrackResult:
         """Track one frame: ``silhouette`` ``(H, W)`` bool at the camera's size → :class:`TrackResult`."""
-        obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.working_width)
+        obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.working_width,
+                                          open_size=self.opening)
         if obs.empty:
             if self._initialised:
                 self._predict()

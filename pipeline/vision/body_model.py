@@ -314,7 +314,8 @@ class Observation:
     @classmethod
     def from_silhouette(cls, silhouette: np.ndarray, camera: Camera, working_width: int = 160,
                         cells_per_height: float = 24.0, inside_cap: float = 0.15, edge_cap: float = 0.06,
-                        extent_cap: float = 0.1, min_pixels: int = 30, min_blob: float = 0.1) -> "Observation":
+                        extent_cap: float = 0.1, min_pixels: int = 30, min_blob: float = 0.1,
+                        open_size: int = 3) -> "Observation":
         """Precompute the likelihood's maps for one binary silhouette.
 
         Parameters
@@ -335,6 +336,8 @@ class Observation:
             raise InputError("silhouette", f"expected a ({camera.height}, {camera.width}) mask to match the camera, "
                                            f"got shape {mask.shape}")
         mask = np.ascontiguousarray(mask, dtype=bool)
+        if open_size > 1:
+            mask = _open(mask, open_size)
         width = min(int(working_width), camera.width)
         height = max(1, int(round(camera.height * width / camera.width)))
         work = working_camera(camera, width, height)
@@ -387,6 +390,13 @@ class Observation:
         cell_id = _pad(ids[cell_rows[:, None], cell_cols[None, :]], n_cells)
         return cls(work, camera, outside_cost, edge_cost, cell_id, n_cells, extent,
                    max(1.0, extent_cap * person_height), n_pixels, bbox, bottom)
+
+
+def _open(mask: np.ndarray, size: int) -> np.ndarray:
+    opened = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, np.ones((size, size), np.uint8)).view(bool)
+    if 2 * np.count_nonzero(opened) < np.count_nonzero(mask):
+        return mask
+    return opened
 
 
 def _person_box(mask: np.ndarray, small: np.ndarray, sx: float, sy: float, min_blob: float) -> tuple[int, int, int, int]:
