@@ -101,7 +101,7 @@ class TrackedSequence:
 
         Arrays: ``poses (T, 14, 3)``, ``roots (T, 2)``, ``headings (T,)``, ``states (T,)`` int64,
         ``confidences (T,)``, ``joints (14,)`` names, ``fps`` (), ``camera`` () the camera's
-        JSON (:meth:`Camera.to_dict`), ``format`` () and ``version`` ().
+        JSON (:meth:`Camera.to_dict`), ``tracker_seconds`` (), ``format`` () and ``version`` ().
         """
         path = Path(path)
         if not path.parent.is_dir():
@@ -109,7 +109,8 @@ class TrackedSequence:
         np.savez_compressed(
             path, poses=self.poses, roots=self.roots, headings=self.headings, states=self.states.astype(np.int64),
             confidences=self.confidences, joints=np.array(skeleton.JOINTS), fps=np.float64(self.fps),
-            camera=np.array(json.dumps(self.camera.to_dict())), format=np.array(POSES_FORMAT),
+            camera=np.array(json.dumps(self.camera.to_dict())), tracker_seconds=np.float64(self.seconds),
+            format=np.array(POSES_FORMAT),
             version=np.int64(POSES_VERSION),
         )
         return path
@@ -130,7 +131,7 @@ class TrackedSequence:
         try:
             camera = Camera.from_dict(json.loads(str(arrays["camera"])), f"{path}: camera")
             return cls(arrays["poses"], arrays["roots"], arrays["headings"], arrays["states"],
-                       arrays["confidences"], float(arrays["fps"]), camera)
+                       arrays["confidences"], float(arrays["fps"]), camera, float(arrays.get("tracker_seconds", 0.0)))
         except (KeyError, json.JSONDecodeError) as exc:
             raise InputError(path, f"corrupt poses file: missing or malformed {exc}") from None
 
@@ -178,8 +179,8 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     camera : a :class:`Camera` to use instead of ``options.camera`` (rescaled to the
         processing size).
 
-    Returns the :class:`TrackedSequence` at the processing size's camera; its poses are world
-    metres and do not depend on the image size.
+    Returns the :class:`TrackedSequence`, its camera at the video's own size (the tracker works
+    at the processing size, ``options.process_width`` wide; poses are world metres either way).
     """
     from . import stages
     from .vision import video as video_io
@@ -193,7 +194,9 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     subtractor = stages.fit_background(video_path, size, options)
     tracker = _tracker(bundle, camera, options)
     frames = video_io.read_frames(video_path, max_frames=options.max_frames, size=size)
-    return track_silhouettes(tracker, (subtractor.apply(f) for f in frames), info.fps, progress)
+    result = track_silhouettes(tracker, (subtractor.apply(f) for f in frames), info.fps, progress)
+    result.camera = camera.scaled(info.width, info.height)
+    return result
 
 
 def _tracker(bundle, camera: Camera, options):
@@ -378,3 +381,47 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
 def _round(value: float, digits: int) -> float | None:
     """``value`` rounded, or None (JSON null) when it is NaN."""
     return None if not np.isfinite(value) else round(float(value), digits)
+
+
+# --- pictures -------------------------------------------------------------------------------
+
+def tracking_sheet(video_path: str | Path, tracked: TrackedSequence, indices, columns: int = 4,
+                   width: int = 384, colour=(60, 220, 60)) -> np.ndarray:
+    """A contact sheet of tracked poses drawn over their frames: ``(rows · h, columns · width, 3)`` uint8 BGR.
+
+    ``indices``: the frame numbers to show (in order). Each panel is the frame resized to
+    ``width`` pixels wide with the pose's 16 segments (:func:`pipeline.stages.draw_skeleton`,
+    through ``tracked.camera`` rescaled to the panel) and the frame number and confidence
+    written in its corner; a frame where no one was tracked shows no skeleton.
+    """
+    import cv2
+
+    from .stages import draw_skeleton
+    from .vision import video as video_io
+
+    indices = [int(i) for i in indices]
+    if not indices:
+        raise InputError("indices", "no frames to show")
+    if min(indices) < 0 or max(indices) >= tracked.frames:
+        raise InputError("indices", f"frame numbers must lie in 0 to {tracked.frames - 1}, got {min(indices)} to {max(indices)}")
+    info = video_io.probe(video_path)
+    height = int(round(info.height * width / info.width))
+    camera = tracked.camera.scaled(width, height)
+    wanted, panels = set(indices), {}
+    for i, frame in enumerate(video_io.read_frames(video_path, max_frames=max(indices) + 1, size=(width, height), strict=False)):
+        if i in wanted:
+            panel = frame
+            if tracked.tracked[i]:
+                # Drawn at twice the size and shrunk: anti-aliased lines two pixels wide.
+                big = cv2.resize(panel, (2 * width, 2 * height), interpolation=cv2.INTER_LINEAR)
+                big = draw_skeleton(big, tracked.poses[i], camera.scaled(2 * width, 2 * height), colour)
+                big = draw_skeleton(big, tracked.poses[i] + [0.004, 0.0, 0.0], camera.scaled(2 * width, 2 * height), colour)
+                panel = cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA)
+            text = f"{i}  conf {tracked.confidences[i]:.2f}" if tracked.tracked[i] else f"{i}  nobody"
+            cv2.putText(panel, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(panel, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+            panels[i] = panel
+    blank = np.zeros((height, width, 3), np.uint8)
+    tiles = [panels.get(i, blank) for i in indices]
+    tiles += [blank] * (-len(tiles) % columns)
+    return np.vstack([np.hstack(tiles[r:r + columns]) for r in range(0, len(tiles), columns)])

@@ -13,11 +13,15 @@ its focal length ``f`` (pixels). For a floor point at horizontal distance ``Z`` 
 
 :func:`fit_camera` finds ``(h, θ, f)`` by robust least squares (``scipy.optimize.least_squares``,
 soft-L1 loss) over many frames, the residual of a frame being the predicted minus the observed
-top row as a fraction of the silhouette's height (people differ in stature by a few percent,
-which is the size of the scatter). People at one distance only fix the ratio ``H / h`` and
-the horizon row; the focal length then comes from perspective alone and is poorly
-constrained, so a Gaussian prior on the horizontal field of view (60° ± 15°) is added and
-the report says how much the data alone pin it down.
+top row as a fraction of the silhouette's height. People differ in stature (a 1.63 m and a
+1.90 m person in one fit pulled a camera's field of view from 50° to 112° when both were
+taken to be 1.75 m), so each person seen gets a stature of their own, with a prior about the
+assumed one (log-normal, sd 0.04, about 7 cm): the geometry is then learnt from how each
+person's apparent height changes with where they stand, and the assumed stature sets the
+scale. People at one distance only fix the ratio ``H / h`` and the horizon row; the focal
+length then comes from perspective alone and is poorly constrained, so a Gaussian prior on
+the horizontal field of view (60° ± 15°) is added, and the report gives the fit's standard
+deviations and how much the data alone pin the field of view down.
 
 The world frame follows :meth:`Camera.default`'s conventions: the camera looks along -z,
 and the origin is on the floor at the median of the feet seen, so the people are near the
@@ -159,8 +163,10 @@ def _distance(bottom: np.ndarray, h: float, pitch: float, f: float, cy: float) -
     return h * (c - a * s) / np.maximum(a * c + s, 1e-3)
 
 
-def predicted_top(bottom: np.ndarray, h: float, pitch: float, f: float, cy: float, stature: float) -> np.ndarray:
-    """Image row ``(N,)`` of the point ``stature`` above the floor point seen at rows ``bottom`` ``(N,)``."""
+def predicted_top(bottom: np.ndarray, h: float, pitch: float, f: float, cy: float, stature) -> np.ndarray:
+    """Image row ``(N,)`` of the point ``stature`` (metres, scalar or ``(N,)``) above the floor
+    point seen at rows ``bottom`` ``(N,)``, for a camera ``h`` metres high pitched down by
+    ``pitch`` radians with focal length ``f`` and principal row ``cy`` (pixels)."""
     z = _distance(bottom, h, pitch, f, cy)
     c, s = math.cos(pitch), math.sin(pitch)
     depth = np.maximum(z * c + (h - stature) * s, 1e-3)
@@ -248,8 +254,12 @@ def fit_camera(spans: SilhouetteSpans, width: int, height: int, stature: float =
     # every prior (the fit's), and without the field-of-view prior (what the data tell).
     def sds(fov_prior: bool) -> tuple[float, float, float]:
         jacobian = _jacobian(lambda p: residuals(p, fov_prior=fov_prior), best.x)
-        variance = np.diag(np.linalg.pinv(jacobian.T @ jacobian))[:3]
-        sd_h, sd_pitch, sd_log_f = np.sqrt(np.maximum(variance, 0.0))
+        information = jacobian.T @ jacobian
+        # A direction the residuals do not constrain has (nearly) zero information: the tiny
+        # ridge turns it into a huge variance instead of a singular matrix.
+        ridge = 1e-12 * max(float(np.trace(information)), 1e-12) * np.eye(len(best.x))
+        variance = np.diag(np.linalg.inv(information + ridge))[:3]
+        sd_h, sd_pitch, sd_log_f = np.sqrt(np.clip(variance, 0.0, 1e4))
         return float(sd_h), math.degrees(sd_pitch), abs(_fov(f * math.exp(-sd_log_f), width) - _fov(f, width))
 
     sd_h, sd_pitch, sd_fov = sds(fov_prior=True)
@@ -324,5 +334,7 @@ def calibrate_video(video_path: str | Path, stature: float = DEFAULT_STATURE, ba
     frames = video_io.read_frames(video_path, max_frames=max_frames, size=size, strict=False)
     spans = silhouette_spans(subtractor.apply(frame) for frame in frames)
     camera, report = fit_camera(spans, size[0], size[1], stature=stature, fov_prior_deg=fov_prior_deg)
+    camera = camera.scaled(info.width, info.height)
+    report["focal_px"] = round(float(camera.fx), 2)  # at the video's own size, as camera.json holds it
     report["video"] = {"name": video_path.name, "width": info.width, "height": info.height, "fitted_at": f"{size[0]}x{size[1]}"}
-    return camera.scaled(info.width, info.height), report
+    return camera, report
