@@ -13,7 +13,7 @@ from pipeline import skeleton
 from pipeline.errors import InputError
 from pipeline.mocap.native import save_interactions
 from pipeline.mocap.synth import synthesize
-from pipeline.models.bundle import ModelBundle, train_model
+from pipeline.models.bundle import train_model
 from pipeline.motion import Interaction, Motion
 from pipeline.tracking import (TrackedSequence, choose_motion, render_for_tracking, tracking_errors,
                                tracking_sheet)

@@ -21,8 +21,7 @@ import numpy as np
 
 from pipeline import skeleton
 from pipeline.errors import InputError
-from pipeline.mocap.sources import load_clips
-from pipeline.motion import Interaction, Motion
+from pipeline.motion import Motion
 from pipeline.vision import render
 from pipeline.vision.camera import Camera
 from pipeline.vision.scene import procedural_room
@@ -30,23 +29,11 @@ from pipeline.vision.video import VideoWriter
 
 
 def _choose_motion(paths: list[str], take: int, person: str) -> Motion:
-    """The motion of ``person`` (A or B) in take ``take`` of the data at ``paths``."""
-    clips = load_clips(paths)
-    source = " ".join(paths)
-    if take >= len(clips):
-        raise InputError(source, f"no take {take}: the data holds {len(clips)} take(s), numbered 0 to {len(clips) - 1}")
-    clip = clips[take]
-    if isinstance(clip, Interaction):
-        motion = clip.a if person == "A" else clip.b
-    elif person == "B":
-        raise InputError(source, "holds one person's motion; there is no person B (use --person A, or give a BVH pair)")
-    else:
-        motion = clip
-    if motion.joints != skeleton.JOINTS:
-        raise InputError(source, f"person {person} has {len(motion.joints)} joints ({', '.join(motion.joints)}); "
-                                 f"rendering a body needs the {skeleton.N_JOINTS} canonical joints with legs "
-                                 "(an upper-body-only motion such as the 8-joint two-person text data cannot be rendered)")
-    return motion
+    """The motion of ``person`` (A or B) in take ``take`` of the data at ``paths``
+    (:func:`pipeline.tracking.choose_motion`, shared with ``vfriend eval tracking``)."""
+    from pipeline.tracking import choose_motion
+
+    return choose_motion(paths, person=person, take=take)[0]
 
 
 def _background(path: str | None, camera: Camera, seed: int) -> np.ndarray:
