@@ -15,7 +15,7 @@ import json
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +43,6 @@ class Frame:
     image : ``(H, W, 3)`` uint8 BGR at the processing size.
     silhouette : ``(H, W)`` bool foreground mask (background subtraction).
     a_pose : ``(14, 3)`` tracked person, world metres (NaN where no one is tracked).
-    a_root, a_heading : the tracked person's floor position ``(x, z)`` and facing, radians.
     state : the tracker's HMM state; confidence : the tracker's confidence in [0, 1].
     b_pose : ``(14, 3)`` the friend, world metres (NaN where none).
     composite : ``(H, W, 3)`` uint8 BGR, the frame with the friend drawn in.
@@ -54,13 +53,10 @@ class Frame:
     image: np.ndarray
     silhouette: np.ndarray | None = None
     a_pose: np.ndarray | None = None
-    a_root: np.ndarray | None = None
-    a_heading: float = 0.0
     state: int | None = None
     confidence: float = 0.0
     b_pose: np.ndarray | None = None
     composite: np.ndarray | None = None
-    arrived: float = field(default_factory=time.perf_counter)
 
 
 @dataclass
@@ -80,6 +76,7 @@ class PipelineOptions:
         it carries no noise statistics, so the subtractor's noise floor stands in for them.
     overlay_skeleton : draw the tracked person's skeleton over the frame too.
     seed : random seed of the tracker.
+    max_frames : process only the first N frames (None: the whole video).
     tracker_process : run the tracker in a process of its own (:mod:`pipeline.tracker_process`)
         so it has a core to itself instead of sharing the GIL with the other stages.
     """
@@ -126,8 +123,6 @@ class TrackerStage(Stage):
     def process(self, frame: Frame) -> list[Frame]:
         result = self.tracker.step(frame.silhouette)
         frame.a_pose = np.asarray(result.pose, float)
-        frame.a_root = np.asarray(result.root, float)
-        frame.a_heading = float(result.heading)
         frame.state = None if result.state is None or result.state < 0 else int(result.state)
         frame.confidence = float(result.confidence)
         self.frames_done += 1
