@@ -99,7 +99,7 @@ def test_systematic_resampling_follows_the_weights():
 def test_tracks_a_walk_on_the_spot(models, camera):
     pca, hmm = models
     truth, silhouettes = render(walk_in_place(45, phase=1.3), (0.3, -0.2), 0.6, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, random_state=0)  # the paper's 10 x 256
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, random_state=0)  # the paper's 10 x 256
     results = tracker.track(silhouettes)
     error = per_frame_error(results, truth)
     assert error.mean() < 80.0, error.round()
@@ -121,7 +121,7 @@ def test_tracks_person_a_of_a_synthetic_handshake(camera):
         pca.transform(np.concatenate(local)), lengths=[len(x) for x in local])
     truth = takes[3].a.positions[:60]
     stature = skeleton.height(truth)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, random_state=0)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, margin=0.0, random_state=0)
     results = tracker.track([project_silhouette(p, camera, stature) for p in truth])
     error = per_frame_error(results, truth)
     assert error.mean() < 80.0 and np.median(error) < 60.0, error.round()
@@ -130,7 +130,7 @@ def test_tracks_person_a_of_a_synthetic_handshake(camera):
 def test_a_small_filter_tracks_too(models, camera):
     pca, hmm = models
     truth, silhouettes = render(walk_in_place(15, phase=0.4), (-0.4, 0.3), 0.9, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=6, n_particles=128, random_state=1)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=6, n_particles=128, random_state=1)
     error = per_frame_error(tracker.track(silhouettes), truth)
     assert error.mean() < 100.0, error.round()
 
@@ -140,7 +140,7 @@ def test_empty_frames_give_nan_and_tracking_resumes(models, camera):
     truth, silhouettes = render(walk_in_place(14), (0.0, 0.0), 0.6, camera)
     blank = np.zeros_like(silhouettes[0])
     silhouettes[5] = silhouettes[6] = blank
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=6, n_particles=128, random_state=2)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=6, n_particles=128, random_state=2)
     results = tracker.track([blank] + silhouettes)
     for r in (results[0], results[6], results[7]):
         assert r.confidence == 0.0 and r.state == -1
@@ -154,7 +154,7 @@ def test_recovers_after_the_person_jumps(models, camera):
     local = walk_in_place(20)
     first, before = render(local[:8], (-0.7, 0.0), 0.6, camera)
     second, after = render(local[8:], (0.7, 0.0), 0.6, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=6, n_particles=128, random_state=3)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=6, n_particles=128, random_state=3)
     results = tracker.track(before + after)
     roots = np.array([r.root for r in results])
     assert np.linalg.norm(roots[7] - [-0.7, 0.0]) < 0.2
@@ -176,7 +176,7 @@ def test_stature_from_a_silhouette():
 def test_reset_reproduces_the_track(models, camera):
     pca, hmm = models
     _, silhouettes = render(walk_in_place(4), (0.0, 0.0), 0.6, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, n_layers=3, n_particles=64, random_state=5)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=3, n_particles=64, random_state=5)
     first = tracker.track(silhouettes)
     tracker.reset()
     second = tracker.track(silhouettes)

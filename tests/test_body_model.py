@@ -1,5 +1,6 @@
 """The cone body model's sample points and its silhouette likelihood."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -142,6 +143,55 @@ def test_specks_of_noise_do_not_stretch_the_person_box(scene, camera):
     obs = bm.Observation.from_silhouette(noisy, camera)
     assert obs.bbox == clean.bbox
     np.testing.assert_array_equal(obs.extent, clean.extent)
+
+
+def test_vectorised_cost_equals_the_reference_with_a_margin(scene, camera):
+    pose, _ = scene
+    obs = bm.Observation.from_silhouette(project_silhouette(pose, camera, STATURE), camera, margin=1.5)
+    assert obs.margin == pytest.approx(0.75)  # working pixels, half the full resolution
+    body = bm.ConeBodyModel(STATURE)
+    poses = pose[None] + np.random.default_rng(1).normal(0.0, 0.05, (20, 14, 3))
+    reference = np.array([bm.cost_reference(p, obs, body) for p in poses])
+    np.testing.assert_allclose(bm.cost(poses, obs, body), reference, atol=1e-6)
+    plain = bm.Observation.from_silhouette(project_silhouette(pose, camera, STATURE), camera)
+    assert not np.allclose(bm.cost(poses, plain, body), reference, atol=1e-3)
+
+
+def test_trails_and_spurs_do_not_move_the_person_box(scene, camera):
+    # What Horprasert leaves on compressed video: a one-pixel trail under the feet (a contact
+    # shadow) and a spur off the back. Left in, the trail moves the bottom edge 8 px down,
+    # which is 40 cm toward the camera at this distance.
+    pose, clean = scene
+    ragged = project_silhouette(pose, camera, STATURE)
+    x0, y0, x1, y1 = clean.bbox
+    foot = int(np.flatnonzero(ragged[y1])[0])
+    ragged[y1 + 1:y1 + 9, foot] = True
+    ragged[(y0 + y1) // 2, x0 - 6:x0] = True
+    raw = bm.Observation.from_silhouette(ragged, camera, open_size=0)
+    assert raw.bbox[3] == y1 + 8 and raw.bbox[0] == x0 - 6
+    opened = bm.Observation.from_silhouette(ragged, camera)
+    np.testing.assert_allclose(opened.bbox, clean.bbox, atol=1)
+    np.testing.assert_allclose(opened.extent, clean.extent, atol=0.5)
+    # Opening moves the edges of an exact silhouette by less than a pixel.
+    exact = bm.Observation.from_silhouette(project_silhouette(pose, camera, STATURE), camera, open_size=0)
+    np.testing.assert_allclose(clean.extent, exact.extent, atol=0.5)
+
+
+def test_the_margin_puts_an_inflated_silhouette_at_the_right_distance(scene, camera):
+    # A silhouette one pixel wider all round than the body (as background subtraction leaves
+    # it) looks nearer; with margin=1 the cost along the line of sight is least at the truth.
+    pose, _ = scene
+    body = bm.ConeBodyModel(STATURE)
+    local, root, heading = features.to_body_frame(pose)
+    ray = root - camera.position[[0, 2]]
+    ray /= np.linalg.norm(ray)
+    shifts = np.linspace(-0.3, 0.3, 13)
+    poses = np.array([features.from_body_frame(local, root + d * ray, heading) for d in shifts])
+    inflated = cv2.dilate(project_silhouette(pose, camera, STATURE).view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    ignored = bm.cost(poses, bm.Observation.from_silhouette(inflated, camera, margin=0.0), body)
+    allowed = bm.cost(poses, bm.Observation.from_silhouette(inflated, camera, margin=1.0), body)
+    assert shifts[np.argmin(ignored)] <= -0.05
+    assert abs(shifts[np.argmin(allowed)]) < 0.03
 
 
 def test_bad_inputs_are_reported(camera):

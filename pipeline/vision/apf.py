@@ -168,6 +168,10 @@ class AnnealedParticleFilter:
         keep the re-initialised particles only if their estimate fits the silhouette better,
         else wait twice as long before the next try.
     working_width : width of the likelihood's internal maps (see :class:`Observation`).
+    opening, margin : how the silhouettes are cleaned and how far (pixels of the silhouette)
+        they are expected to reach beyond the body's outline: ``open_size`` and ``margin`` of
+        :meth:`Observation.from_silhouette`. The default margin of 1 pixel is what the
+        pipeline's background subtraction leaves on compressed video; use 0 for exact masks.
     body : a :class:`ConeBodyModel` to use instead of the default one of ``stature``.
 
     Attributes
@@ -184,7 +188,7 @@ class AnnealedParticleFilter:
                  velocity_damping: float = 0.7, wide_noise: float = 0.0, state_jump: float = 0.02,
                  init_layers: int | None = None, init_headings: int = 8, init_root_spread: float = 0.15,
                  init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
-                 recover_after: int = 3, working_width: int = 160, opening: int = 3,
+                 recover_after: int = 3, working_width: int = 160, opening: int = 3, margin: float = 1.0,
                  body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
@@ -215,6 +219,7 @@ class AnnealedParticleFilter:
         self.recover_rise = float(recover_rise)
         self.working_width = int(working_width)
         self.opening = int(opening)
+        self.margin = float(margin)
         self.body = body if body is not None else ConeBodyModel(self.stature)
         self.likelihood = Likelihood(self.body)
         self._check_models()
@@ -283,7 +288,7 @@ class AnnealedParticleFilter:
     def step(self, silhouette: np.ndarray) -> TrackResult:
         """Track one frame: ``silhouette`` ``(H, W)`` bool at the camera's size → :class:`TrackResult`."""
         obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.working_width,
-                                          open_size=self.opening)
+                                          open_size=self.opening, margin=self.margin)
         if obs.empty:
             if self._initialised:
                 self._predict()

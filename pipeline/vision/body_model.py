@@ -174,8 +174,11 @@ class ConeBodyModel:
         return (np.moveaxis(start, 0, -1), np.moveaxis(axis, 0, -1), np.moveaxis(normal, 0, -1),
                 np.stack([w0, w1], axis=-1))
 
-    def _cones(self, uv, depth, camera):
-        """Cones with the pixel coordinate first: ``start, axis, normal (2, P, 16)``, ``w0, w1 (P, 16)``."""
+    def _cones(self, uv, depth, camera, widen=0.0):
+        """Cones with the pixel coordinate first: ``start, axis, normal (2, P, 16)``, ``w0, w1 (P, 16)``.
+
+        ``widen``: pixels added to every half-width (see :attr:`Observation.margin`).
+        """
         start = uv[:, :, skeleton.SEGMENT_START]
         axis = uv[:, :, skeleton.SEGMENT_END] - start
         length = np.sqrt(axis[0] * axis[0] + axis[1] * axis[1])
@@ -183,6 +186,9 @@ class ConeBodyModel:
         normal = np.stack([-axis[1] * inv, axis[0] * inv])
         w0 = camera.fx * self.radii[:, 0] / depth[:, skeleton.SEGMENT_START]
         w1 = camera.fx * self.radii[:, 1] / depth[:, skeleton.SEGMENT_END]
+        if widen:
+            w0 += widen
+            w1 += widen
         return start, axis, normal, w0, w1
 
     def sample_points(self, poses: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
@@ -200,18 +206,18 @@ class ConeBodyModel:
         uv, depth = _project(np.asarray(poses, dtype=float), camera)
         return self._extents(uv, depth, camera)
 
-    def _extents(self, uv, depth, camera):
-        reach = camera.fx * self.vertex_radii / depth
+    def _extents(self, uv, depth, camera, widen=0.0):
+        reach = camera.fx * self.vertex_radii / depth + widen
         return np.stack([(uv[0] - reach).min(axis=1), (uv[1] - reach).min(axis=1),
                          (uv[0] + reach).max(axis=1), (uv[1] + reach).max(axis=1)], axis=1)
 
-    def _sample_xy(self, uv, depth, camera, interior_out=None, outline_out=None, offset=0.0):
+    def _sample_xy(self, uv, depth, camera, interior_out=None, outline_out=None, offset=0.0, widen=0.0):
         """Sample points, coordinate first: interior ``(2, P, 16·A·B)``, outline ``(2, P, E·A·2)``.
 
         ``interior_out`` / ``outline_out``: optional arrays of those shapes to write into;
-        ``offset`` is added to every coordinate.
+        ``offset`` is added to every coordinate; ``widen`` to every half-width.
         """
-        start, axis, normal, w0, w1 = self._cones(uv, depth, camera)
+        start, axis, normal, w0, w1 = self._cones(uv, depth, camera, widen)
         # A point at (u, v) of a cone is a + u·d + v(1-u)·w0·n + vu·w1·n: a fixed linear
         # combination of four per-cone vectors, so all points of all cones of all particles
         # are one matrix product.
@@ -282,6 +288,8 @@ class Observation:
         foreground blobs of at least ``min_blob`` of the largest one's area.
     bottom_centre : ``(2,)`` full-resolution pixel under the person: the median foreground
         column of the box's lowest row.
+    margin : how far (working pixels) the silhouette is expected to reach beyond the body's
+        true outline; the likelihood widens every projected cone and the model's extent by it.
     """
 
     camera: Camera
@@ -295,6 +303,7 @@ class Observation:
     n_pixels: int
     bbox: tuple[int, int, int, int] | None
     bottom_centre: np.ndarray | None
+    margin: float = 0.0
 
     @property
     def empty(self) -> bool:
@@ -315,7 +324,7 @@ class Observation:
     def from_silhouette(cls, silhouette: np.ndarray, camera: Camera, working_width: int = 160,
                         cells_per_height: float = 24.0, inside_cap: float = 0.15, edge_cap: float = 0.06,
                         extent_cap: float = 0.1, min_pixels: int = 30, min_blob: float = 0.1,
-                        open_size: int = 3) -> "Observation":
+                        open_size: int = 3, margin: float = 0.0) -> "Observation":
         """Precompute the likelihood's maps for one binary silhouette.
 
         Parameters
@@ -330,6 +339,19 @@ class Observation:
         min_pixels : fewer foreground pixels than this means nobody is there.
         min_blob : the person's box (extent term, floor point) spans the connected blobs of at
             least this fraction of the largest blob's area, so specks of noise do not stretch it.
+        open_size : side, in full-resolution pixels, of the square the silhouette is opened with
+            before anything else (0 or 1: not opened). Background subtraction on compressed
+            video leaves spurs and trails a pixel or two wide (compression halos, contact
+            shadows under the feet) that would move the box's bottom edge, and with it the
+            distance from the camera, by several pixels; a 3 × 3 opening removes them and
+            moves the edges of an exact silhouette by under half a pixel. When the opening
+            would remove more than half the pixels (a person only a few pixels wide) the
+            silhouette is kept as it is.
+        margin : how far, in full-resolution pixels, the silhouette is expected to reach
+            beyond the body's outline (stored in working pixels as :attr:`margin`): about 1
+            for background subtraction on real or compressed video, where the partly
+            covered pixels at the boundary and the compression halo count as foreground; 0
+            for an exact mask.
         """
         mask = np.asarray(silhouette)
         if mask.shape != (camera.height, camera.width):
@@ -389,7 +411,7 @@ class Observation:
         cell_cols = np.minimum((np.arange(width) + 0.5) * cells_x // width, cells_x - 1).astype(np.intp)
         cell_id = _pad(ids[cell_rows[:, None], cell_cols[None, :]], n_cells)
         return cls(work, camera, outside_cost, edge_cost, cell_id, n_cells, extent,
-                   max(1.0, extent_cap * person_height), n_pixels, bbox, bottom)
+                   max(1.0, extent_cap * person_height), n_pixels, bbox, bottom, float(margin) * sx)
 
 
 def _open(mask: np.ndarray, size: int) -> np.ndarray:
@@ -506,12 +528,14 @@ class Likelihood:
         n = poses.shape[0]
         if obs.empty:
             return _nothing(n, body.weights)
+        widen = obs.margin
         uv, depth = _project(poses, obs.camera)
-        extent = _extent_cost(body._extents(uv, depth, obs.camera), obs)
+        extent = _extent_cost(body._extents(uv, depth, obs.camera, widen), obs)
         interior, outline = body._sample_xy(uv, depth, obs.camera, self._array("interior", (2, n, body.n_interior)),
-                                            self._array("outline", (2, n, body.n_outline)), offset=0.5 + PAD)
-        # Every sample point lies within the largest cone radius of some vertex.
-        reach = obs.camera.fx * body.radii.max() / depth.min()
+                                            self._array("outline", (2, n, body.n_outline)), offset=0.5 + PAD,
+                                            widen=widen)
+        # Every sample point lies within the largest cone radius (plus the margin) of some vertex.
+        reach = obs.camera.fx * body.radii.max() / depth.min() + widen
         rows, cols = obs.outside_cost.shape
         clamp = not (uv[0].min() - reach > -0.5 - PAD and uv[0].max() + reach < cols - PAD - 1.5
                      and uv[1].min() - reach > -0.5 - PAD and uv[1].max() + reach < rows - PAD - 1.5)
@@ -586,8 +610,8 @@ def cost_reference(pose: np.ndarray, obs: Observation, body: ConeBodyModel) -> f
         d = b - a
         length = np.sqrt(d[0] * d[0] + d[1] * d[1])
         normal = np.array([-d[1], d[0]]) / max(length, 1e-9)
-        w0 = cam.fx * body.radii[k, 0] / depth[segment.start]
-        w1 = cam.fx * body.radii[k, 1] / depth[segment.end]
+        w0 = cam.fx * body.radii[k, 0] / depth[segment.start] + obs.margin
+        w1 = cam.fx * body.radii[k, 1] / depth[segment.end] + obs.margin
         grids = [(body.u_interior.ravel(), body.v_interior.ravel(), False)]
         if k in body.outline_index:
             grids.append((body.u_outline.ravel(), body.v_outline.ravel(), True))
@@ -605,7 +629,7 @@ def cost_reference(pose: np.ndarray, obs: Observation, body: ConeBodyModel) -> f
     left = top = np.inf
     right = bottom = -np.inf
     for (u, v), z, r in zip(uv, depth, body.vertex_radii):
-        reach = cam.fx * r / z
+        reach = cam.fx * r / z + obs.margin
         left, top = min(left, u - reach), min(top, v - reach)
         right, bottom = max(right, u + reach), max(bottom, v + reach)
     extent = _extent_cost(np.array([left, top, right, bottom]), obs)
