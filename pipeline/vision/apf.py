@@ -78,6 +78,27 @@ class TrackResult:
     confidence: float
 
 
+@dataclass
+class _Hypothesis:
+    """One particle set with its motion memory: what a contest between two headings keeps of each."""
+
+    particles: tuple  # root (P, 2), heading (P,), coefficients (P, K), states (P,), weights (P,)
+    velocity: np.ndarray  # (2,) root change carried into the next frame, metres
+    turn: float  # heading change carried into the next frame, radians
+    last: TrackResult | None  # the last estimate
+    cost: float  # the last estimate's cost
+
+
+def _angle(a):
+    """Angles wrapped to (-π, π]."""
+    return np.angle(np.exp(1j * np.asarray(a)))
+
+
+def _circular_mean(angles: np.ndarray, weights: np.ndarray) -> float:
+    """Weighted circular mean of ``angles`` ``(P,)`` (radians) with ``weights`` ``(P,)``."""
+    return float(np.arctan2(weights @ np.sin(angles), weights @ np.cos(angles)))
+
+
 def survival_beta(cost: np.ndarray, survival_rate: float, n_grid: int = 16, n_passes: int = 3) -> float:
     """The annealing exponent β for which weights ``exp(-β cost)`` keep ``survival_rate`` of the particles.
 
@@ -167,6 +188,11 @@ class AnnealedParticleFilter:
         ``recover_rise`` × this track's usual cost (10th percentile over the last 30 frames);
         keep the re-initialised particles only if their estimate fits the silhouette better,
         else wait twice as long before the next try.
+    mode_separation, rival_ratio, contest_frames : two headings more than ``mode_separation``
+        radians apart are different modes (mirror image, front/back). When an initialisation
+        finds a second mode whose cost is within ``rival_ratio`` × the best's, or a recovery
+        finds a better fit in a mode other than the track's, both are tracked side by side
+        for ``contest_frames`` frames and the one with the lower summed cost is kept.
     working_width : width of the likelihood's internal maps (see :class:`Observation`).
     opening, margin : how the silhouettes are cleaned and how far (pixels of the silhouette)
         they are expected to reach beyond the body's outline: ``open_size`` and ``margin`` of
@@ -188,8 +214,8 @@ class AnnealedParticleFilter:
                  velocity_damping: float = 0.7, wide_noise: float = 0.0, state_jump: float = 0.02,
                  init_layers: int | None = None, init_headings: int = 8, init_root_spread: float = 0.15,
                  init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
-                 recover_after: int = 3, working_width: int = 160, opening: int = 3, margin: float = 1.0,
-                 body: ConeBodyModel | None = None):
+                 recover_after: int = 3, mode_separation: float = np.pi / 3, rival_ratio: float = 1.15,
+                 contest_frames: int = 8, working_width: int = 160, opening: int = 3, margin: float = 1.0, body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
         if n_particles < 2:
@@ -217,6 +243,10 @@ class AnnealedParticleFilter:
         self.state_jump = float(state_jump)
         self.recover_below, self.recover_after = float(recover_below), int(recover_after)
         self.recover_rise = float(recover_rise)
+        if contest_frames < 1:
+            raise InputError("contest_frames", f"must be at least 1, got {contest_frames}")
+        self.mode_separation, self.rival_ratio = float(mode_separation), float(rival_ratio)
+        self.contest_frames = int(contest_frames)
         self.working_width = int(working_width)
         self.opening = int(opening)
         self.margin = float(margin)
@@ -279,6 +309,10 @@ class AnnealedParticleFilter:
         self._velocity = np.zeros(2)
         self._turn = 0.0
         self._last: TrackResult | None = None
+        self._rival: _Hypothesis | None = None  # the other heading of a contest, if one is on
+        self._scores = [0.0, 0.0]  # summed costs of the current particles and the rival
+        self._handicaps = [1.0, 1.0]  # factors on those sums when they are compared
+        self._contest_left = 0  # frames left in the contest
         self.root = np.zeros((self.n_particles, 2))
         self.heading = np.zeros(self.n_particles)
         self.coefficients = np.zeros((self.n_particles, self.n_components))
@@ -296,19 +330,21 @@ class AnnealedParticleFilter:
             self._last = None
             self._velocity[:] = 0.0
             self._turn = 0.0
+            self._rival = None
             return self._nobody()
         if not self._initialised or self._absent >= self.recover_after:
+            self._costs.clear()
             result = self._initialise_on(obs)
         else:
-            self._predict()
-            self._anneal(obs, self.n_layers, self.wide_noise)
-            result = self._estimate(obs)
-            self._low_frames = self._low_frames + 1 if self._is_low(result.confidence, self._cost) else 0
-            if self._low_frames >= self._patience:
-                result = self._try_recovery(obs, result)
+            result = self._follow(obs)
+            if self._rival is not None:
+                result = self._contest(obs)
+            else:
+                self._low_frames = self._low_frames + 1 if self._is_low(result.confidence, self._cost) else 0
+                if self._low_frames >= self._patience:
+                    result = self._try_recovery(obs, result)
         self._absent = 0
         self._costs.append(self._cost)
-        self._update_velocity(result)
         return result
 
     def track(self, silhouettes) -> list[TrackResult]:
@@ -328,25 +364,102 @@ class AnnealedParticleFilter:
 
     # -- the filter --------------------------------------------------------------------------
 
-    def _initialise_on(self, obs: Observation) -> TrackResult:
-        """Search ``init_headings`` heading sectors, each with its own annealing run; keep the best."""
-        best, best_cost = None, np.inf
-        sectors = np.linspace(-np.pi, np.pi, self.init_headings, endpoint=False)
-        for centre in sectors:
+    def _initialise_on(self, obs: Observation, around: float | None = None) -> TrackResult:
+        """Search ``init_headings`` heading sectors, each with its own annealing run; keep the best.
+
+        Two headings more than ``mode_separation`` apart are different modes (the mirror
+        image, facing the other way). On a first sight (``around`` None) the best run of
+        another mode than the best becomes the rival of a contest (:meth:`_contest`) when its
+        cost is within ``rival_ratio`` × the best's. On a recovery, ``around`` is the track's
+        heading: when the best run is of another mode, the best run of the track's mode is
+        its rival, so that a better fit in one frame does not turn the person round for good.
+        """
+        runs = []
+        for centre in np.linspace(-np.pi, np.pi, self.init_headings, endpoint=False):
             self._scatter(obs, centre, np.pi / self.init_headings)
             cost = self._anneal(obs, self.init_layers, self.init_wide_noise)
-            if cost < best_cost:
-                best_cost = cost
-                best = self._particles()
+            runs.append((cost, _circular_mean(self.heading, self.weights), self._particles()))
+        runs.sort(key=lambda run: run[0])
+        best_cost, best_heading, best = runs[0]
+        if around is None:
+            others = [run for run in runs[1:] if abs(_angle(run[1] - best_heading)) > self.mode_separation]
+            others = [run for run in others[:1] if run[0] <= self.rival_ratio * best_cost]
+        elif abs(_angle(best_heading - around)) > self.mode_separation:
+            others = [run for run in runs[1:] if abs(_angle(run[1] - around)) <= self.mode_separation][:1]
+        else:
+            others = []
+        rival = None
+        if others:
+            self._restore(others[0][2])
+            self._settle(obs)
+            rival = self._save()
         self._restore(best)
-        self._velocity[:] = 0.0
-        self._turn = 0.0
-        self._last = None
+        self._settle(obs)
         self._initialised = True
         self._low_frames = 0
         self._patience = self.recover_after
-        self._costs.clear()
-        return self._estimate(obs)
+        # Turning the person round on a recovery must pay for itself: the new mode's costs
+        # count rival_ratio times.
+        self._begin_contest(rival, 1.0 if around is None else self.rival_ratio)
+        return self._last
+
+    def _settle(self, obs: Observation) -> TrackResult:
+        """The estimate of freshly initialised particles, which have no motion yet."""
+        self._velocity = np.zeros(2)
+        self._turn = 0.0
+        self._last = self._estimate(obs)
+        return self._last
+
+    def _follow(self, obs: Observation) -> TrackResult:
+        """Track one frame with the current particles: predict, anneal, estimate."""
+        self._predict()
+        self._anneal(obs, self.n_layers, self.wide_noise)
+        result = self._estimate(obs)
+        self._update_velocity(result)
+        return result
+
+    def _begin_contest(self, rival: _Hypothesis | None, handicap: float = 1.0) -> None:
+        """Track ``rival`` alongside the current particles for ``contest_frames`` frames (None: no contest).
+
+        ``handicap`` multiplies the current particles' summed cost in the comparison.
+        """
+        self._rival = rival
+        if rival is not None:
+            self._scores, self._handicaps = [self._cost, rival.cost], [handicap, 1.0]
+            self._contest_left = self.contest_frames
+            self._take_lead()
+
+    def _take_lead(self) -> bool:
+        """Make the rival the current particles if its (handicapped) summed cost is lower."""
+        if self._scores[1] * self._handicaps[1] >= self._scores[0] * self._handicaps[0]:
+            return False
+        mine = self._save()
+        self._load(self._rival)
+        self._rival = mine
+        self._scores.reverse()
+        self._handicaps.reverse()
+        return True
+
+    def _contest(self, obs: Observation) -> TrackResult:
+        """Follow the rival hypothesis too; the one with the lower summed cost so far leads.
+
+        Call after the current particles followed this frame. Returns the leader's estimate
+        and makes the leader the current particles; when the contest is over the other is
+        dropped. A single silhouette often fits two headings (mirror image, front
+        and back) about equally; over a few frames of motion the wrong one fits worse.
+        """
+        mine = self._save()
+        self._load(self._rival)
+        self._follow(obs)
+        self._rival = self._save()
+        self._load(mine)
+        self._scores[0] += self._cost
+        self._scores[1] += self._rival.cost
+        self._take_lead()
+        self._contest_left -= 1
+        if self._contest_left == 0:
+            self._rival = None
+        return self._last
 
     def _is_low(self, confidence: float, cost: float) -> bool:
         """Whether a frame's estimate is poor: low ``confidence``, or ``cost`` well above this track's usual."""
@@ -357,19 +470,30 @@ class AnnealedParticleFilter:
     def _try_recovery(self, obs: Observation, tracked: TrackResult) -> TrackResult:
         """Re-initialise on ``obs``; keep whichever of the new and the tracked estimate fits better.
 
-        After a re-initialisation that found nothing better the next attempt waits twice as long.
+        After a re-initialisation that found nothing better the next attempt waits twice as
+        long. A better fit with a heading of another mode than the track's does not replace
+        the track's mode at once: the best re-initialisation in each runs on in a contest
+        (:meth:`_contest`), as a wrong heading that happens to fit one frame better would
+        otherwise stay for good.
         """
-        kept = (self._particles(), self._velocity.copy(), self._turn, self._last, list(self._costs), self._cost)
+        kept = self._save()
         patience = self._patience
-        found = self._initialise_on(obs)
-        if self._cost < kept[-1]:
-            return found
-        particles, self._velocity, self._turn, self._last, costs, self._cost = kept
-        self._restore(particles)
-        self._costs.extend(costs)
-        self._low_frames = 0
-        self._patience = 2 * patience
-        return tracked
+        found = self._initialise_on(obs, around=tracked.heading)
+        if min(self._cost, self._rival.cost if self._rival is not None else np.inf) >= kept.cost:
+            self._load(kept)
+            self._rival = None
+            self._low_frames = 0
+            self._patience = 2 * patience
+            return tracked
+        return found
+
+    def _save(self) -> _Hypothesis:
+        return _Hypothesis(self._particles(), self._velocity.copy(), self._turn, self._last, self._cost)
+
+    def _load(self, hypothesis: _Hypothesis) -> None:
+        self._restore(hypothesis.particles)
+        self._velocity, self._turn = hypothesis.velocity.copy(), hypothesis.turn
+        self._last, self._cost = hypothesis.last, hypothesis.cost
 
     def _particles(self):
         return self.root, self.heading, self.coefficients, self.states, self.weights
@@ -459,7 +583,7 @@ class AnnealedParticleFilter:
         poses = self.poses(self.root, self.heading, self.coefficients)
         pose = np.einsum("p,pjk->jk", w, poses)
         root = w @ self.root
-        heading = float(np.arctan2(w @ np.sin(self.heading), w @ np.cos(self.heading)))
+        heading = _circular_mean(self.heading, w)
         coefficients = w @ self.coefficients
         state = int(np.argmax(np.bincount(self.states, weights=w, minlength=self.n_states)))
         terms = self.likelihood.terms(pose[None], obs)
@@ -470,8 +594,7 @@ class AnnealedParticleFilter:
     def _update_velocity(self, result: TrackResult) -> None:
         if self._last is not None:
             self._velocity = self.velocity_damping * (result.root - self._last.root)
-            turn = np.angle(np.exp(1j * (result.heading - self._last.heading)))
-            self._turn = self.velocity_damping * float(turn)
+            self._turn = self.velocity_damping * float(_angle(result.heading - self._last.heading))
         self._last = result
 
     def _nobody(self) -> TrackResult:
