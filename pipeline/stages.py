@@ -301,12 +301,19 @@ def load_camera(path: str | None, size: tuple[int, int]) -> Camera:
 def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOptions, method: str = "horprasert"):
     """A fitted background subtractor for the video (see :class:`PipelineOptions`).
 
-    With none of ``background_clip``, ``background_image`` or ``background_frames``, background frames are made
-    from frames sampled across the whole video: the per-pixel median is the background, and
-    pixels far from it (the moving person) are replaced by it, so the per-pixel spread is
-    learnt from the sensor noise of the real frames.
+    With none of ``background_clip``, ``background_image`` or ``background_frames``, the
+    background is learnt from about :data:`~pipeline.vision.background.AUTO_BACKGROUND_SAMPLES`
+    frames sampled evenly across the whole video by
+    :func:`~pipeline.vision.background.estimate_background`: the frames that show only the
+    room are found as the largest set of mutually agreeing frames (a per-pixel median alone
+    keeps a ghost of people who stood in one place for most of the video), regions where no
+    frame is empty fall back to the median, and the sampled frames — each mapped to one
+    exposure, with pixels unlike the estimated room replaced by it — are what the subtractor
+    learns from, so its spreads hold the real frames' noise.
     """
     import cv2
+
+    from .vision.background import AUTO_BACKGROUND_SAMPLES, estimate_background
 
     subtractor = make_subtractor(method)
     if options.background_image is not None:
@@ -321,12 +328,11 @@ def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOpt
     if options.background_frames is not None:
         return subtractor.fit(list(video_io.read_frames(video_path, max_frames=options.background_frames, size=size)))
     info = video_io.probe(video_path)
-    step = max(1, info.frames // 40)
-    frames = np.stack([f for i, f in enumerate(video_io.read_frames(video_path, size=size, strict=False)) if i % step == 0])
-    median = np.median(frames, axis=0).astype(np.float32)
-    far = np.abs(frames.astype(np.float32) - median).max(axis=-1, keepdims=True) > 25
-    clean = np.where(far, median, frames).astype(np.uint8)
-    return subtractor.fit(list(clean))
+    step = max(1, -(-info.frames // AUTO_BACKGROUND_SAMPLES))  # ceil: at most about that many samples
+    frames = [f for i, f in enumerate(video_io.read_frames(video_path, size=size, strict=False)) if i % step == 0]
+    if len(frames) < 2:
+        raise InputError(video_path, f"needs at least 2 frames to learn the background from, sampled {len(frames)}")
+    return subtractor.fit(estimate_background(np.stack(frames)).training)
 
 
 def make_tracker(bundle, camera: Camera, options: PipelineOptions):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
+from pipeline.vision import background as background_module
 from pipeline.vision.background import (
     ALPHA_PRIOR,
     BACKGROUND,
@@ -18,6 +19,8 @@ from pipeline.vision.background import (
     SHADOW,
     HorprasertSubtractor,
     MaskCleanup,
+    estimate_background,
+    fit_exposure,
     make_subtractor,
     mask_scores,
 )
@@ -72,9 +75,10 @@ def test_distortions_match_the_definition(scene):
     model = HorprasertSubtractor().fit(training)
     frame = tests[0][0]
     alpha, cd = model.distortions(frame)
+    gain, offset, _ = model.exposure(frame)  # the distortions are of the frame with its exposure map undone
     rows, cols = np.random.default_rng(0).integers(0, [HEIGHT, WIDTH], (50, 2)).T
     for r, c in zip(rows, cols):
-        colour, mean, std = frame[r, c].astype(float), model.mean_[r, c].astype(float), model.std_[r, c].astype(float)
+        colour, mean, std = (frame[r, c] - offset) / gain, model.mean_[r, c].astype(float), model.std_[r, c].astype(float)
         # α minimises Σ ((I − α E) / s)² + λ (α − 1)²: a one-parameter least-squares fit.
         design = np.append(mean / std, np.sqrt(ALPHA_PRIOR))[:, None]
         best = np.linalg.lstsq(design, np.append(colour / std, np.sqrt(ALPHA_PRIOR)), rcond=None)[0][0]
@@ -114,11 +118,69 @@ def test_highlight_and_too_dark_pixels(scene):
     model = HorprasertSubtractor(min_shadow_brightness=0.4).fit(training)
     background = _texture()
     rng = np.random.default_rng(5)
-    brighter = model.classify(_noisy(background * 1.2, rng))
-    assert np.mean(brighter == HIGHLIGHT) > 0.9
-    # Same chromaticity but at 25% brightness: darker than any shadow, so foreground.
-    darker = model.classify(_noisy(background * 0.25, rng))
-    assert np.mean(darker == FOREGROUND) > 0.95
+    # A patch of the scene (not the whole frame: that would be the camera's exposure) lit 20%
+    # more brightly is a highlight; at 25% of its brightness, same chromaticity, it is darker
+    # than any shadow, so foreground. The rest stays background.
+    patch = _ellipse(40, 48, 26, 30)
+    for gain, label in ((1.2, HIGHLIGHT), (0.25, FOREGROUND)):
+        image = background.copy()
+        image[patch] *= gain
+        labels = model.classify(_noisy(image, rng))
+        assert np.mean(labels[patch] == label) > 0.9
+        assert np.mean(labels[~patch] == FOREGROUND) < 0.005
+
+
+def test_exposure_change_with_a_colour_cast_is_not_foreground(scene):
+    """The camera re-balances: 15% brighter in red, 3% darker in blue, lifted by 6 levels, with
+    an object in view. Undone by the exposure fit; without it most of the frame is foreground."""
+    training, tests = scene
+    _, obj, _ = tests[1]
+    gain, offset = np.array([0.97, 1.07, 1.15]), np.array([6.0, 6.0, 6.0])  # BGR
+    rng = np.random.default_rng(7)
+    image = _texture() * gain + offset
+    image[obj] = (60, 190, 40)
+    frame = _noisy(image, rng)
+    assert np.any(frame[..., 2] == 255)  # the brightest reds clip
+    model = HorprasertSubtractor().fit(training)
+    fitted = model.exposure(frame)
+    assert fitted.gain == pytest.approx(gain, abs=0.02)
+    assert fitted.gain * 128 + fitted.offset == pytest.approx(gain * 128 + offset, abs=1.5)
+    mask = model.raw_mask(frame)
+    assert np.mean(mask[~obj]) < 0.005
+    assert mask_scores(model.apply(frame), obj)["f1"] > 0.95
+    plain = HorprasertSubtractor(compensate_exposure=False, adapt_noise=False).fit(training)
+    assert np.mean(plain.raw_mask(frame)[~obj]) > 0.5
+
+
+def test_fit_exposure_ignores_a_foreground_larger_than_the_background():
+    """60% of the pixels are one flat colour (a person close to the camera): the map comes
+    from the 40% that one map explains, not from the median."""
+    rng = np.random.default_rng(3)
+    reference = rng.uniform(40, 220, (3, 2000)).astype(np.float32)
+    gain, offset = np.array([0.9, 1.05, 1.1]), np.array([12.0, -4.0, 3.0])
+    observed = reference * gain[:, None] + offset[:, None] + rng.normal(0, 1.5, reference.shape)
+    covered = rng.random(2000) < 0.6
+    observed[:, covered] = np.array([[40.0], [35.0], [30.0]])
+    fitted = fit_exposure(observed, reference)
+    assert fitted.gain == pytest.approx(gain, abs=0.01) and fitted.offset == pytest.approx(offset, abs=1.5)
+    assert not fitted.inliers[covered].any() and np.mean(fitted.inliers[~covered]) > 0.95
+    # Too few usable pixels (all clipped): the identity, with no inliers.
+    clipped = fit_exposure(np.full((3, 100), 255.0), reference[:, :100])
+    assert np.array_equal(clipped.gain, np.ones(3)) and not clipped.inliers.any()
+
+
+def test_noise_scale_follows_the_frames_noise(scene):
+    """A frame three times as noisy as the training frames (a compressed video's background
+    while someone moves): the thresholds widen with it, so the noise does not become foreground."""
+    training, _ = scene
+    background = _texture()
+    noisy = np.clip(background + np.random.default_rng(11).normal(0, 3 * NOISE, background.shape), 0, 255).astype(np.uint8)
+    model = HorprasertSubtractor().fit(training)
+    assert model.noise_scale(_noisy(background, np.random.default_rng(12))) < 1.15
+    assert 2.0 < model.noise_scale(noisy) < 4.0
+    assert np.mean(model.raw_mask(noisy)) < 0.01
+    fixed = HorprasertSubtractor(adapt_noise=False).fit(training)
+    assert fixed.noise_scale(noisy) == 1.0 and np.mean(fixed.raw_mask(noisy)) > 0.1
 
 
 def test_constant_background_has_zero_spread_and_no_false_foreground():
@@ -290,3 +352,76 @@ def test_shadow_class_is_what_keeps_the_rendered_shadow_out():
     f1 = lambda c: 2 * c[0] / (c[1] + c[2])  # noqa: E731
     print(f"rendered shadows: Horprasert F1 {f1(with_shadow):.4f}, shadow counted as foreground {f1(without_shadow):.4f}")
     assert f1(with_shadow) > 0.98 and f1(without_shadow) < f1(with_shadow) - 0.05
+
+
+# --- the empty scene from a clip with people in it ------------------------------------------
+
+EMPTY_FRAMES = [*range(0, 6), *range(28, 32), *range(56, 60)]  # 14 of 60: three short empty stretches
+PEOPLE = [((40, 40, 50), range(6, 28)), ((30, 36, 30), range(32, 46)), ((150, 70, 170), range(46, 56))]
+
+
+def _standing_clip(seed: int = 0):
+    """60 frames: three people in turn stand at one spot (77% of the frames; two of them
+    in dark clothes, so the per-pixel median there is dark), swaying a little, with the camera
+    re-balancing (±5% gain, a colour cast) and noise. Returns (frames, person masks)."""
+    rng = np.random.default_rng(seed)
+    background = _texture()
+    frames, masks = [], []
+    for t in range(60):
+        image = background.copy()
+        mask = np.zeros((HEIGHT, WIDTH), bool)
+        for colour, frames_in_view in PEOPLE:
+            if t in frames_in_view:
+                mask = _ellipse(64 + 2 * np.sin(t), 50, 14, 30)
+                image[mask] = colour + rng.normal(0, 4, 3)
+        gain = 1 + rng.uniform(-0.05, 0.05) + rng.uniform(-0.02, 0.02, 3)
+        frames.append(_noisy(image * gain, rng))
+        masks.append(mask)
+    return np.stack(frames), np.stack(masks)
+
+
+def test_estimate_background_finds_the_empty_frames_under_a_standing_person():
+    frames, masks = _standing_clip()
+    estimate = estimate_background(frames)
+    assert np.array_equal(np.flatnonzero(estimate.empty), EMPTY_FRAMES)
+    spot = _ellipse(64, 50, 16, 32)
+    truth = _texture()
+    assert np.abs(estimate.image[spot].astype(float) - truth[spot]).mean() < 6
+    assert estimate.from_empty[spot].mean() > 0.95 and estimate.from_empty.mean() < 0.3
+    model = HorprasertSubtractor().fit(estimate.training)
+    for t in EMPTY_FRAMES:
+        assert np.mean(model.apply(frames[t])) < 0.005
+    for t in (10, 40, 50):
+        assert mask_scores(model.apply(frames[t]), masks[t])["f1"] > 0.9
+    # What the estimate avoids: the per-pixel median keeps a dark ghost at the spot.
+    median = np.median(frames, axis=0)
+    assert np.abs(median[spot] - truth[spot]).mean() > 40
+
+
+def test_estimate_background_keeps_the_median_when_no_frame_is_empty(monkeypatch):
+    """A person is in every frame, walking across and pausing for 8 frames half-way: the
+    paused frames are the largest agreeing set, but the room where they paused is seen whole
+    in far more frames, so the median is kept there."""
+    rng = np.random.default_rng(4)
+    background = _texture()
+    frames = []
+    for t in range(50):
+        image = background.copy()
+        image[_ellipse(12 + 2 * (min(t, 20) + max(t - 27, 0)), 48, 10, 26)] = (40, 160, 200)
+        frames.append(_noisy(image, rng))
+    frames = np.stack(frames)
+    estimate = estimate_background(frames)
+    assert np.array_equal(np.flatnonzero(estimate.empty), range(20, 28))
+    error = np.abs(estimate.image.astype(float) - background).max(axis=2)
+    assert error.mean() < 3 and np.percentile(error, 99.5) < 15
+    # Without the arbitration the paused person would be taken for the room.
+    monkeypatch.setattr(background_module, "_regions_shown_whole", lambda frames, median, empty, *_: np.ones(median.shape[:2], bool))
+    error = np.abs(estimate_background(frames).image.astype(float) - background).max(axis=2)
+    assert np.mean(error > 40) > 0.05
+
+
+def test_estimate_background_input_errors():
+    with pytest.raises(InputError, match="at least 2"):
+        estimate_background(np.zeros((1, 8, 8, 3), np.uint8))
+    with pytest.raises(InputError, match="uint8"):
+        estimate_background(np.zeros((3, 8, 8, 3), np.float32))

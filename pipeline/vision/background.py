@@ -33,6 +33,7 @@ import inspect
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -49,6 +50,29 @@ CLASS_NAMES = {BACKGROUND: "background", FOREGROUND: "foreground", SHADOW: "shad
 
 #: λ, the weight (in squared spread units) of the prior α = 1 in the brightness distortion.
 ALPHA_PRIOR = 1.0
+
+#: Inlier windows, grey levels, of the successive re-fits in :func:`fit_exposure`: wide enough
+#: at first for the camera's largest measured re-balancing (≈30 levels on the real recording),
+#: then narrowing to a few times the compression noise.
+EXPOSURE_WINDOWS = (32.0, 16.0, 8.0)
+#: The windows never close below this many robust standard deviations of the inliers'
+#: residuals (per channel), so that a noisy frame's background is not cut to its centre.
+EXPOSURE_NOISE_WINDOW = 3.0
+#: The gains :func:`fit_exposure` allows: an exposure change brightens or darkens the scene,
+#: it does not flatten it (a gain near 0 would "explain" any one-coloured foreground).
+EXPOSURE_GAIN_RANGE = (0.5, 2.0)
+#: λ, grey levels², the weight of the prior gain = 1 in :func:`fit_exposure` (as if the
+#: inliers' reference colours had a spread of 5 levels more): it keeps the gain defined when
+#: the background has a single colour, and changes nothing measurable on a varied scene.
+GAIN_PRIOR = 25.0
+#: Colours at or above this level count as clipped and take no part in the exposure fit.
+CLIPPED_LEVEL = 250.0
+#: ``sqrt(ln 2)``: the median of ``ĈD`` on background whose noise is exactly as modelled (a
+#: Rayleigh distribution of unit RMS: two degrees of freedom are left once α is fitted). The
+#: reference of :class:`HorprasertSubtractor`'s noise scale when the training frames do not
+#: vary at all (below :data:`NO_VARIATION`).
+RAYLEIGH_MEDIAN = float(np.sqrt(np.log(2.0)))
+NO_VARIATION = 1e-3
 
 
 # --- input checks ---------------------------------------------------------------------------
@@ -85,6 +109,126 @@ def stack_frames(frames: Iterable[np.ndarray], min_frames: int = 1) -> np.ndarra
     if len(stacked) < min_frames:
         raise InputError("frames", f"expected at least {min_frames} background frame(s) to learn from, got {len(stacked)}")
     return np.ascontiguousarray(stacked)
+
+
+# --- exposure and white balance -------------------------------------------------------------
+
+
+def _channel_max(planes: np.ndarray) -> np.ndarray:
+    """``(3, n)`` → ``(n,)``, the largest of the three channels (faster than ``max(axis=0)``)."""
+    return np.maximum(np.maximum(planes[0], planes[1]), planes[2])
+
+
+class Exposure(NamedTuple):
+    """A frame's per-channel colour map onto the background, ``frame ≈ gain · background + offset``.
+
+    gain, offset : ``(3,)`` float64 each, per channel (BGR).
+    inliers : ``(n,)`` bool over the pixels it was fitted on: those the last re-fit used, i.e.
+        probably background.
+    """
+
+    gain: np.ndarray
+    offset: np.ndarray
+    inliers: np.ndarray
+
+
+def fit_exposure(observed: np.ndarray, reference: np.ndarray, windows: tuple[float, ...] = EXPOSURE_WINDOWS,
+                 gain_prior: float = GAIN_PRIOR, min_inliers: int = 50) -> Exposure:
+    """The per-channel affine colour map ``observed ≈ gain · reference + offset`` of the background.
+
+    A camera's automatic exposure and white balance change every pixel of a frame together;
+    on the real recording the change is close to affine per channel (a lift of ≈ 20–30 grey
+    levels with a gain near 1 when dark-clothed people walk in). The map is fitted robustly,
+    so that foreground pixels do not pull it: from a starting map it is re-fitted by least
+    squares, per channel, on the pixels whose three channels all lie within ``windows[k]``
+    grey levels of the current map, with narrowing windows. Two starts are tried, no change
+    (the identity) and the per-channel median difference (a pure offset: right whenever most
+    of the frame is background), and the fit that ends with more inliers — the larger set of
+    pixels one colour map explains — is kept; the median start is skipped when it is within
+    the last window of the identity. Pixels with a colour at or above :data:`CLIPPED_LEVEL`
+    in either image take no part.
+
+    Parameters
+    ----------
+    observed, reference : ``(3, n)`` colour planes of the same ``n`` pixels (a frame's, the
+        background's), grey levels.
+    windows : inlier windows of the successive re-fits, grey levels (at least one).
+    gain_prior : λ, grey levels²: the gain is ``(cov(E, I) + λ) / (var(E) + λ)`` per channel
+        over the inliers, so it falls back to 1 (a pure offset) on a single-coloured background.
+    min_inliers : fewest inliers a re-fit needs; with fewer the previous map is kept (the
+        identity, with no inliers, if no re-fit had enough).
+    """
+    observed = np.asarray(observed, np.float32)
+    reference = np.asarray(reference, np.float32)
+    usable = (_channel_max(observed) < CLIPPED_LEVEL) & (_channel_max(reference) < CLIPPED_LEVEL)
+    inliers = np.zeros(observed.shape[1], bool)
+    if np.count_nonzero(usable) < min_inliers:
+        return Exposure(np.ones(3), np.zeros(3), inliers)
+    if not usable.all():
+        observed, reference = observed[:, usable], reference[:, usable]
+    # Per re-fit, the inliers' means of E, I, E·I and E² per channel: one product with a mask.
+    moments = np.concatenate([reference, observed, reference * observed, reference * reference])  # (12, n)
+    refit = _ExposureRefit(observed, reference, moments, windows, gain_prior, min_inliers)
+    best = refit(np.zeros(3))
+    if best[3] < observed.shape[1] / 2:  # the identity start explains less than half the frame
+        median_offset = np.median(observed - reference, axis=1).astype(np.float64)
+        if np.abs(median_offset).max() >= windows[-1]:
+            other = refit(median_offset)
+            if other[3] > best[3]:
+                best = other
+    gain, offset, used, _ = best
+    inliers[usable] = used
+    return Exposure(gain, offset, inliers)
+
+
+@dataclass
+class _ExposureRefit:
+    """The narrowing re-fits of :func:`fit_exposure` from one starting offset (gain 1)."""
+
+    observed: np.ndarray
+    reference: np.ndarray
+    moments: np.ndarray
+    windows: tuple[float, ...]
+    gain_prior: float
+    min_inliers: int
+
+    def __call__(self, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """``(gain, offset, inliers, score)``: the map, the pixels within the last window of
+        it, and how many pixels lie within the nominal last window (to compare starts)."""
+        gain = np.ones(3)
+        weights = None  # the last inliers, each weighted 1 / their count
+        for window in self.windows:
+            residual = self._residual(gain, offset)
+            if weights is not None:
+                window = max(window, EXPOSURE_NOISE_WINDOW * self._spread(residual, weights))
+            within = _channel_max(residual) < window
+            count = np.count_nonzero(within)
+            if count < self.min_inliers:
+                break
+            weights = within.astype(np.float32) / np.float32(count)
+            e_mean, i_mean, ei_mean, ee_mean = (self.moments @ weights).astype(np.float64).reshape(4, 3)
+            gain = np.clip((ei_mean - e_mean * i_mean + self.gain_prior) / (ee_mean - e_mean * e_mean + self.gain_prior),
+                           *EXPOSURE_GAIN_RANGE)
+            offset = i_mean - gain * e_mean
+        if weights is None:
+            return gain, offset, np.zeros(self.observed.shape[1], bool), 0
+        residual = self._residual(gain, offset)
+        worst = _channel_max(residual)
+        window = max(self.windows[-1], EXPOSURE_NOISE_WINDOW * self._spread(residual, weights))
+        return gain, offset, worst < window, int(np.count_nonzero(worst < self.windows[-1]))
+
+    def _residual(self, gain: np.ndarray, offset: np.ndarray) -> np.ndarray:
+        """``(3, n)`` absolute residuals of the map."""
+        residual = self.reference * gain.astype(np.float32)[:, None]
+        residual += offset.astype(np.float32)[:, None]
+        residual -= self.observed
+        return np.abs(residual, out=residual)
+
+    @staticmethod
+    def _spread(residual: np.ndarray, weights: np.ndarray) -> float:
+        """The residuals' standard deviation on the weighted pixels, from their mean absolute
+        value (σ = sqrt(π/2) E|r| for Gaussian noise), grey levels."""
+        return 1.2533 * float((residual[0] + residual[1] + residual[2]) @ weights) / 3.0
 
 
 # --- mask clean-up --------------------------------------------------------------------------
@@ -217,7 +361,8 @@ class BackgroundSubtractor(ABC):
 
 
 class HorprasertSubtractor(BackgroundSubtractor):
-    """Horprasert, Harwood & Davis (1999): brightness/chromaticity distortion with shadows.
+    """Horprasert, Harwood & Davis (1999): brightness/chromaticity distortion with shadows,
+    under a camera that re-balances its exposure and white balance.
 
     For pixel i with background mean ``E`` and spread ``s`` (per channel, over the training
     frames) and an observed colour ``I``:
@@ -238,13 +383,30 @@ class HorprasertSubtractor(BackgroundSubtractor):
     rate (``sqrt(−ln(1 − r))`` for ``ĈD``, the normal ``(1 ± r)/2`` quantiles for ``α̂``),
     which matters only when the training frames hardly vary. A pixel is
 
-    - FOREGROUND if ``ĈD > τ_CD`` or ``α̂ < τ_αlo`` (much darker than any shadow),
-    - else BACKGROUND if ``τ_α1 < α̂ < τ_α2``,
+    - FOREGROUND if ``ĈD > k τ_CD`` or ``α < min_shadow_brightness`` (much darker than any shadow),
+    - else BACKGROUND if ``k τ_α1 < α̂ < k τ_α2``,
     - else SHADOW if ``α̂ < 0``, else HIGHLIGHT.
 
-    The paper sets ``τ_αlo`` by hand; here it is given as a brightness ratio,
+    The paper sets its ``τ_αlo`` by hand; here it is given as a brightness ratio,
     ``min_shadow_brightness``: a shadow keeps at least that fraction of the background's
-    brightness, so ``τ_αlo = (min_shadow_brightness − 1) / a`` per pixel.
+    brightness.
+
+    Two additions for real cameras, each fitted per frame from the frame itself:
+
+    - **Exposure** (``compensate_exposure``): automatic exposure and white balance change the
+      whole frame at once, and per channel differently, which moves every pixel's colour off
+      its chromaticity line by many spreads ``s``. Each frame's per-channel affine map
+      ``I ≈ gain · E + offset`` is fitted robustly on a grid of about
+      :data:`EXPOSURE_SAMPLES` pixels (:func:`fit_exposure`) and undone before the
+      distortions are computed — for the training frames too, so their spreads hold noise,
+      not the camera's drift.
+    - **Noise** (``adapt_noise``): a compressed video's noise changes from frame to frame (on
+      the real recording the static background is quantised ≈ 3× more coarsely while someone
+      moves than in the empty frames the model learnt from). ``k = max(1, m / m₀)``, where
+      ``m`` is the median ``ĈD`` over the frame's probable background (the exposure fit's
+      inliers) and ``m₀`` the same over the training frames, at least
+      :data:`RAYLEIGH_MEDIAN` (the median of ``ĈD`` for noise exactly as modelled); the
+      thresholds are scaled by ``k``.
 
     Parameters
     ----------
@@ -256,6 +418,8 @@ class HorprasertSubtractor(BackgroundSubtractor):
         changed in training has ``s = 0``; the bound also absorbs compression noise).
     min_rms : lower bounds of ``a`` and ``b``, as ``(a_min, b_min)``, so a pixel that never
         changed does not turn every later 1-level change into a huge normalised distortion.
+    compensate_exposure : undo each frame's exposure map (see above).
+    adapt_noise : scale the thresholds by each frame's noise level ``k`` (see above).
     cleanup : see :class:`BackgroundSubtractor`.
 
     Attributes (after :meth:`fit`)
@@ -264,12 +428,17 @@ class HorprasertSubtractor(BackgroundSubtractor):
     std_ : ``(H, W, 3)`` float32, ``s`` after the lower bound.
     alpha_rms_, cd_rms_ : ``(H, W)`` float32, ``a`` and ``b``.
     tau_cd_, tau_alpha1_, tau_alpha2_ : the automatic thresholds (normalised units).
+    cd_median_ : ``m₀``, the largest over the training frames of the median ``ĈD`` of their
+        background (the thresholds were chosen over all of them; before the
+        lower bound :data:`RAYLEIGH_MEDIAN`).
     """
 
     min_frames = 2
 
     #: Most training values put into the threshold histograms (a fixed stride subsample beyond).
     MAX_HISTOGRAM_SAMPLES = 4_000_000
+    #: About this many pixels, on a regular grid, are used to fit each frame's exposure map.
+    EXPOSURE_SAMPLES = 2048
 
     def __init__(
         self,
@@ -277,6 +446,8 @@ class HorprasertSubtractor(BackgroundSubtractor):
         min_shadow_brightness: float = 0.4,
         min_std: float = 2.0,
         min_rms: tuple[float, float] = (0.01, 1.0),
+        compensate_exposure: bool = True,
+        adapt_noise: bool = True,
         cleanup: MaskCleanup = MaskCleanup(),
     ):
         super().__init__(cleanup)
@@ -292,19 +463,39 @@ class HorprasertSubtractor(BackgroundSubtractor):
         self.min_shadow_brightness = min_shadow_brightness
         self.min_std = min_std
         self.min_rms = tuple(min_rms)
+        self.compensate_exposure = bool(compensate_exposure)
+        self.adapt_noise = bool(adapt_noise)
+
+    # --- learning
 
     def _fit(self, frames: np.ndarray) -> None:
-        n = len(frames)
+        n, height, width = frames.shape[:3]
+        stride = max(1, int(np.sqrt(height * width / self.EXPOSURE_SAMPLES)))
+        rows, cols = np.mgrid[stride // 2:height:stride, stride // 2:width:stride]
+        self._exposure_pixels = (rows * width + cols).ravel()
+
+        # The training frames' own exposure changes are the camera's, not the scene's: each
+        # frame is mapped onto the plain mean before the statistics are taken.
         total = np.zeros(frames.shape[1:], np.float64)
-        total_sq = np.zeros(frames.shape[1:], np.float64)
         for frame in frames:  # one frame at a time: no (N, H, W, 3) float temporaries
-            f = frame.astype(np.float64)
+            total += frame
+        self._set_exposure_reference(total / n)
+        self._mean_planes = np.ascontiguousarray((total / n).transpose(2, 0, 1), np.float32)
+        self._max_mean = (total / n).max(axis=(0, 1))  # (3,), per channel
+        total[:] = 0.0
+        total_sq = np.zeros(frames.shape[1:], np.float64)
+        for frame in frames:
+            planes, _ = self._compensated(frame)
+            f = planes.transpose(1, 2, 0).astype(np.float64)
             total += f
             total_sq += f * f
         mean = total / n
         std = np.sqrt(np.maximum(total_sq / n - mean * mean, 0.0))
         self.mean_ = mean.astype(np.float32)
         self.std_ = np.maximum(std, self.min_std).astype(np.float32)
+        self._set_exposure_reference(self.mean_)
+        self._mean_planes = np.ascontiguousarray(self.mean_.transpose(2, 0, 1))
+        self._max_mean = self.mean_.max(axis=(0, 1)).astype(np.float64)
 
         # Planar (3, H, W) constants so that sums over channels are three contiguous adds.
         inv_std = 1.0 / self.std_
@@ -315,19 +506,23 @@ class HorprasertSubtractor(BackgroundSubtractor):
         self._alpha_weight = np.ascontiguousarray((scaled_mean / norm[..., None]).transpose(2, 0, 1))
         self._alpha_offset = (ALPHA_PRIOR / norm).astype(np.float32)
 
-        pixels = frames.shape[1] * frames.shape[2]
-        stride = max(1, int(np.ceil(n * pixels / self.MAX_HISTOGRAM_SAMPLES)))
-        sample = np.arange(0, pixels, stride)
+        pixels = height * width
+        sample = np.arange(0, pixels, max(1, int(np.ceil(n * pixels / self.MAX_HISTOGRAM_SAMPLES))))
         alpha_samples = np.empty((n, len(sample)), np.float32)
         cd_samples = np.empty((n, len(sample)), np.float32)
-        alpha_sq = np.zeros(frames.shape[1:3], np.float64)
-        cd_sq = np.zeros(frames.shape[1:3], np.float64)
+        cd_at_exposure_pixels = np.empty((n, len(self._exposure_pixels)), np.float32)
+        exposure_inliers = np.empty((n, len(self._exposure_pixels)), bool)
+        alpha_sq = np.zeros((height, width), np.float64)
+        cd_sq = np.zeros((height, width), np.float64)
         for t, frame in enumerate(frames):
-            alpha, cd = self.distortions(frame)
+            planes, exposure = self._compensated(frame, self._inv_std)
+            alpha, cd = self._distortions(planes)
             alpha_sq += (alpha - 1.0) ** 2
             cd_sq += cd**2
             alpha_samples[t] = alpha.ravel()[sample]
             cd_samples[t] = cd.ravel()[sample]
+            cd_at_exposure_pixels[t] = cd.ravel()[self._exposure_pixels]
+            exposure_inliers[t] = exposure.inliers
         self.alpha_rms_ = np.maximum(np.sqrt(alpha_sq / n), self.min_rms[0]).astype(np.float32)
         self.cd_rms_ = np.maximum(np.sqrt(cd_sq / n), self.min_rms[1]).astype(np.float32)
         self._inv_alpha_rms = 1.0 / self.alpha_rms_
@@ -342,10 +537,50 @@ class HorprasertSubtractor(BackgroundSubtractor):
         self.tau_alpha1_ = min(float(low), -gaussian_alpha)
         self.tau_alpha2_ = max(float(high), gaussian_alpha)
 
-    def distortions(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Raw brightness and chromaticity distortion of one frame: ``(α, CD)``, each ``(H, W)`` float32."""
-        planes = frame.transpose(2, 0, 1).astype(np.float32)
-        planes *= self._inv_std  # I / s
+        cd_hat_at_exposure_pixels = cd_at_exposure_pixels / self.cd_rms_.ravel()[self._exposure_pixels]
+        medians = [np.median(values[inliers]) for values, inliers in zip(cd_hat_at_exposure_pixels, exposure_inliers)
+                   if inliers.any()]
+        self.cd_median_ = float(np.max(medians)) if medians else 0.0
+        # Identical training frames (one clean image) measure no noise: the model's own
+        # assumption, noise exactly at the spreads' lower bounds, stands in for it.
+        self._cd_median_reference = self.cd_median_ if self.cd_median_ > NO_VARIATION else RAYLEIGH_MEDIAN
+
+    def _set_exposure_reference(self, mean: np.ndarray) -> None:
+        self._exposure_reference = np.ascontiguousarray(mean.reshape(-1, 3)[self._exposure_pixels].T, np.float32)
+
+    # --- per frame
+
+    def exposure(self, frame: np.ndarray) -> Exposure:
+        """The camera's colour map of one ``(H, W, 3)`` uint8 frame onto the background mean
+        (:func:`fit_exposure` on about :data:`EXPOSURE_SAMPLES` grid pixels): ``frame ≈ gain ·
+        mean_ + offset`` on its background, BGR. With ``compensate_exposure`` off, the identity
+        map, its inliers the pixels within :data:`EXPOSURE_WINDOWS`\\ [-1] of the mean."""
+        observed = frame.reshape(-1, 3)[self._exposure_pixels].T
+        if self.compensate_exposure:
+            return fit_exposure(observed, self._exposure_reference)
+        residual = np.abs(observed.astype(np.float32) - self._exposure_reference)
+        return Exposure(np.ones(3), np.zeros(3), _channel_max(residual) < EXPOSURE_WINDOWS[-1])
+
+    def _compensated(self, frame: np.ndarray, scale: np.ndarray | None = None) -> tuple[np.ndarray, Exposure]:
+        """``(3, H, W)`` float32 planes of the frame with its exposure map undone (times the
+        ``(3, H, W)`` planes ``scale`` if given), and the map."""
+        exposure = self.exposure(frame)
+        planes = np.empty((3,) + frame.shape[:2], np.float32)
+        for c, channel in enumerate(cv2.split(frame)):
+            inverse_gain = 1.0 / exposure.gain[c] if self.compensate_exposure else 1.0
+            np.multiply(channel, np.float32(inverse_gain), out=planes[c], dtype=np.float32)
+            if self.compensate_exposure:
+                planes[c] -= np.float32(exposure.offset[c] * inverse_gain)
+                # Where the map takes the background past white, a clipped pixel only says
+                # "at least this bright": it is as bright as the background if that is brighter.
+                if exposure.gain[c] * self._max_mean[c] + exposure.offset[c] > 255.0:
+                    np.maximum(planes[c], self._mean_planes[c], out=planes[c], where=channel == 255)
+            if scale is not None:
+                planes[c] *= scale[c]
+        return planes, exposure
+
+    def _distortions(self, planes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(α, CD)`` from ``(3, H, W)`` float32 planes of ``I / s`` (overwritten)."""
         alpha = planes[0] * self._alpha_weight[0]
         alpha += self._alpha_offset
         alpha += planes[1] * self._alpha_weight[1]
@@ -359,41 +594,58 @@ class HorprasertSubtractor(BackgroundSubtractor):
         np.sqrt(cd, out=cd)
         return alpha, cd
 
-    def normalized_distortions(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(α̂, ĈD)`` of one ``(H, W, 3)`` uint8 frame, each ``(H, W)`` float32."""
-        frame = self._checked(frame)
-        alpha, cd = self.distortions(frame)
-        return self._normalize(alpha, cd)
+    def _noise_scale(self, cd_hat: np.ndarray, exposure: Exposure) -> float:
+        if not self.adapt_noise or not exposure.inliers.any():
+            return 1.0
+        median = float(np.median(cd_hat.ravel()[self._exposure_pixels[exposure.inliers]]))
+        return max(1.0, median / self._cd_median_reference)
 
-    def _normalize(self, alpha: np.ndarray, cd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        alpha_hat = alpha - 1.0
-        alpha_hat *= self._inv_alpha_rms
+    def _measure(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(α, ĈD, k)`` of one checked frame."""
+        planes, exposure = self._compensated(frame, self._inv_std)
+        alpha, cd = self._distortions(planes)
         cd *= self._inv_cd_rms
-        return alpha_hat, cd
+        return alpha, cd, self._noise_scale(cd, exposure)
+
+    def distortions(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Raw brightness and chromaticity distortion of one ``(H, W, 3)`` uint8 frame, after
+        its exposure map (:meth:`exposure`) is undone: ``(α, CD)``, each ``(H, W)`` float32."""
+        planes, _ = self._compensated(self._checked(frame), self._inv_std)
+        return self._distortions(planes)
+
+    def normalized_distortions(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(α̂, ĈD)`` of one ``(H, W, 3)`` uint8 frame, each ``(H, W)`` float32 (not divided by
+        the frame's noise scale, :meth:`noise_scale`)."""
+        alpha, cd_hat, _ = self._measure(self._checked(frame))
+        alpha -= 1.0
+        alpha *= self._inv_alpha_rms
+        return alpha, cd_hat
+
+    def noise_scale(self, frame: np.ndarray) -> float:
+        """``k`` of one ``(H, W, 3)`` uint8 frame: how much noisier its background is than the
+        training frames' (1 with ``adapt_noise`` off, never below 1)."""
+        return self._measure(self._checked(frame))[2]
 
     def _checked(self, frame: np.ndarray) -> np.ndarray:
         if self.shape_ is None:
             raise InputError("frame", "HorprasertSubtractor has not been fitted: call fit(background_frames) first")
         return _check_frame(frame, shape=self.shape_)
 
-    def _foreground(self, alpha: np.ndarray, cd_hat: np.ndarray) -> np.ndarray:
-        return (cd_hat > self.tau_cd_) | (alpha < self.min_shadow_brightness)
+    def _foreground(self, alpha: np.ndarray, cd_hat: np.ndarray, scale: float) -> np.ndarray:
+        return (cd_hat > self.tau_cd_ * scale) | (alpha < self.min_shadow_brightness)
 
     def _raw_mask(self, frame: np.ndarray) -> np.ndarray:
-        alpha, cd = self.distortions(frame)
-        cd *= self._inv_cd_rms
-        return self._foreground(alpha, cd)
+        return self._foreground(*self._measure(frame))
 
     def classify(self, frame: np.ndarray) -> np.ndarray:
         """Label every pixel of one ``(H, W, 3)`` uint8 frame: ``(H, W)`` uint8 of
         :data:`FOREGROUND`, :data:`BACKGROUND`, :data:`SHADOW`, :data:`HIGHLIGHT` (no clean-up)."""
-        frame = self._checked(frame)
-        alpha, cd = self.distortions(frame)
-        foreground = self._foreground(alpha, cd * self._inv_cd_rms)
-        alpha_hat, _ = self._normalize(alpha, cd)
+        alpha, cd_hat, scale = self._measure(self._checked(frame))
+        foreground = self._foreground(alpha, cd_hat, scale)
+        alpha_hat = (alpha - 1.0) * self._inv_alpha_rms
         labels = np.full(alpha.shape, HIGHLIGHT, np.uint8)
         np.copyto(labels, SHADOW, where=alpha_hat < 0)
-        np.copyto(labels, BACKGROUND, where=(alpha_hat > self.tau_alpha1_) & (alpha_hat < self.tau_alpha2_))
+        np.copyto(labels, BACKGROUND, where=(alpha_hat > self.tau_alpha1_ * scale) & (alpha_hat < self.tau_alpha2_ * scale))
         np.copyto(labels, FOREGROUND, where=foreground)
         return labels
 
@@ -533,3 +785,144 @@ def mask_scores(predicted: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     recall = hits / n_true if n_true else 0.0
     f1 = 2 * hits / (n_predicted + n_true) if n_predicted + n_true else 0.0
     return {"precision": float(precision), "recall": float(recall), "f1": float(f1)}
+
+
+# --- the empty scene from a video with people in it -----------------------------------------
+
+#: Frames :func:`pipeline.stages.fit_background` samples across a video for
+#: :func:`estimate_background` (enough that the shortest empty stretch of the real recording,
+#: 2.5 s of 139 s, gives 3 samples).
+AUTO_BACKGROUND_SAMPLES = 150
+
+
+@dataclass
+class BackgroundEstimate:
+    """What :func:`estimate_background` found.
+
+    Attributes
+    ----------
+    image : ``(H, W, 3)`` uint8, the empty scene (at the exposure of the frames' median).
+    empty : ``(N,)`` bool, the frames judged to show nothing but the background.
+    training : ``(N, H, W, 3)`` uint8, every frame mapped to that exposure, with the pixels
+        that differ from ``image`` by more than the change level replaced by it: frames to
+        :meth:`BackgroundSubtractor.fit` on, which keep the real frames' noise.
+    from_empty : ``(H, W)`` bool, where ``image`` comes from the empty frames (elsewhere from
+        the median of all frames).
+    """
+
+    image: np.ndarray
+    empty: np.ndarray
+    training: np.ndarray
+    from_empty: np.ndarray
+
+
+def estimate_background(frames: np.ndarray, analysis_width: int = 80, change_level: float = 20.0,
+                        max_changed: float = 0.01, min_empty: int = 3, region_match: float = 0.9) -> BackgroundEstimate:
+    """The empty scene, from frames sampled across a video in which people come, stay and go.
+
+    A per-pixel median over time fails where people stood for more than half of the video
+    (at a table, say): it keeps a "ghost" of them. Frames that show only the room are instead
+    found as the largest set of frames that agree with each other, and the two candidates are
+    then arbitrated region by region:
+
+    1. Each frame (reduced to ``analysis_width`` pixels wide) is mapped onto the per-pixel
+       median's exposure (:func:`fit_exposure`), so that the camera's re-balancing is not
+       taken for change.
+    2. Two frames agree when at most ``max_changed`` of their pixels differ by more than
+       ``change_level`` grey levels (in any channel). The frame that agrees with the most
+       others, together with the frames it agrees with, is the empty set (the room is seen
+       whole, unchanged, more often than any one person holds one pose at one place).
+    3. Where the empty set's median and the median of all frames differ (connected regions
+       of the reduced image), the one that more frames show *whole* (``region_match`` of the
+       region's pixels within ``change_level``) wins: a ghost is a blend of people that no
+       frame shows, while the empty room is seen whenever no one is there; and a person who
+       stands still in the "empty" set for a while loses to the room seen around them the rest
+       of the time. With fewer than ``min_empty`` frames in the empty set, the median is kept.
+
+    Parameters
+    ----------
+    frames : ``(N, H, W, 3)`` uint8 BGR, sampled across the video (N ≥ 2).
+    analysis_width : width, pixels, of the reduced frames the comparisons run on.
+    change_level : grey levels beyond which a pixel counts as changed.
+    max_changed : fraction of changed pixels up to which two frames agree.
+    min_empty : fewest frames the empty set needs to be used.
+    region_match : fraction of a region's pixels a frame must match to show it whole.
+    """
+    frames = stack_frames(frames, min_frames=2)
+    n, height, width = frames.shape[:3]
+    small_size = (min(analysis_width, width), max(1, round(height * min(analysis_width, width) / width)))
+    small = np.stack([cv2.resize(f, small_size, interpolation=cv2.INTER_AREA) for f in frames]).astype(np.float32)
+    median = np.median(small, axis=0)
+
+    # 1. every frame at the median's exposure (one map per frame, used at both sizes)
+    maps = [fit_exposure(f.reshape(-1, 3).T, median.reshape(-1, 3).T) for f in small]
+    gain = np.stack([m.gain for m in maps]).astype(np.float32)[:, None, None, :]  # (N, 1, 1, 3)
+    offset = np.stack([m.offset for m in maps]).astype(np.float32)[:, None, None, :]
+    small = np.clip((small - offset) / gain, 0, 255).astype(np.uint8)
+
+    # 2. the largest set of mutually agreeing frames
+    disagreement = _pairwise_changed_fraction(small, change_level)  # (N, N)
+    agrees = disagreement <= max_changed
+    seed = int(np.argmax(agrees.sum(axis=1)))
+    empty = agrees[seed]
+
+    corrected = np.empty_like(frames)
+    for k, frame in enumerate(frames):
+        corrected[k] = np.clip((frame - offset[k]) / gain[k] + 0.5, 0, 255)
+    image = np.median(corrected, axis=0)
+    from_empty = np.zeros((height, width), bool)
+    if np.count_nonzero(empty) >= min_empty:
+        # 3. arbitrate where the two candidates differ
+        small_median = np.median(small, axis=0)
+        small_empty = np.median(small[empty], axis=0)
+        choice = _regions_shown_whole(small, small_median, small_empty, change_level, region_match)
+        if choice.any():
+            from_empty = cv2.resize(choice.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST)
+            from_empty = cv2.dilate(from_empty, _disk(max(1, round(width / small_size[0])))).astype(bool)
+            image[from_empty] = np.median(corrected[empty][:, from_empty], axis=0)
+    image = np.clip(image + 0.5, 0, 255).astype(np.uint8)
+
+    far = _channel_max_image(np.abs(corrected.astype(np.int16) - image.astype(np.int16))) > change_level
+    training = np.where(far[..., None], image, corrected)
+    return BackgroundEstimate(image=image, empty=empty, training=training, from_empty=from_empty)
+
+
+def _channel_max_image(images: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` → ``(...)``, the largest of the three channels."""
+    return np.maximum(np.maximum(images[..., 0], images[..., 1]), images[..., 2])
+
+
+def _pairwise_changed_fraction(frames: np.ndarray, level: float) -> np.ndarray:
+    """``(N, h, w, 3)`` uint8 → ``(N, N)``: the fraction of pixels that differ by more than
+    ``level`` in some channel, for every pair of frames."""
+    n = len(frames)
+    planes = [np.ascontiguousarray(frames[..., c].reshape(n, -1)) for c in range(3)]  # (N, P) each
+    fractions = np.empty((n, n), np.float32)
+    for k in range(n):
+        changed = cv2.absdiff(planes[0], np.broadcast_to(planes[0][k], planes[0].shape).copy())
+        for plane in planes[1:]:
+            np.maximum(changed, cv2.absdiff(plane, np.broadcast_to(plane[k], plane.shape).copy()), out=changed)
+        fractions[k] = np.count_nonzero(changed > level, axis=1) / changed.shape[1]
+    return fractions
+
+
+def _regions_shown_whole(frames: np.ndarray, median: np.ndarray, empty: np.ndarray, level: float,
+                         match: float) -> np.ndarray:
+    """``(h, w)`` bool: the regions where ``empty`` differs from ``median`` by more than
+    ``level`` and more of ``frames`` (``(N, h, w, 3)`` uint8) show ``empty`` whole than
+    ``median``."""
+    differs = _channel_max_image(np.abs(median - empty)) > level
+    count, labels = cv2.connectedComponents(differs.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return np.zeros(differs.shape, bool)
+    frames = frames.astype(np.float32)
+    inside = labels.ravel() > 0
+    region = labels.ravel()[inside] - 1
+    area = np.bincount(region, minlength=count - 1)
+    shown = {}
+    for name, candidate in (("median", median), ("empty", empty)):
+        matches = _channel_max_image(np.abs(frames - candidate)) <= level  # (N, h, w)
+        per_region = np.stack([np.bincount(region, weights=m.ravel()[inside], minlength=count - 1) for m in matches])
+        shown[name] = np.count_nonzero(per_region >= match * area, axis=0)  # frames showing each region whole
+    use_empty = np.concatenate([[False], shown["empty"] >= shown["median"]])
+    return use_empty[labels]
