@@ -293,7 +293,7 @@ def test_wallflower_camouflage_f1(shared_data):
         mask = model.apply(frame)
     scores = mask_scores(mask, truth)  # evaluate 251
     print(f"Wallflower Camouflage, Horprasert at frame 251: {scores}")
-    assert scores["f1"] > 0.9  # measured 0.986
+    assert scores["f1"] > 0.9  # measured 0.983
 
 
 def test_eval_scores_every_method_on_a_sequence(scene):
@@ -335,6 +335,11 @@ def test_eval_background_command(capsys, shared_data):
     assert rendered["horprasert"]["f1"] > 0.98
     assert rendered["horprasert"]["f1"] > rendered["mog2"]["f1"] - 0.01
     assert report["sequences"]["wallflower_camouflage"]["horprasert"]["f1"] > 0.9
+    # The real recording: no ghost in the empty frames with the automatic background (measured
+    # 0.0003 of the frame; the per-pixel median it replaced left 0.03 in every empty frame).
+    real = report["real_video"]["one_by_one"]
+    assert real["automatic"]["horprasert"]["empty_fg"] < 0.005 < real["median"]["horprasert"]["empty_fg"]
+    assert real["automatic"]["horprasert"]["person_fg_outside"] < 0.01
 
 
 @pytest.mark.slow

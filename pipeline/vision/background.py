@@ -24,6 +24,13 @@ footing. The raw
 foreground is cleaned by :class:`MaskCleanup` (opening, closing, small blobs removed, holes
 filled), the same for all methods.
 
+Real cameras re-balance exposure and white balance as people come and go: Horprasert's
+subtractor fits each frame's per-channel affine colour map onto the background
+(:func:`fit_exposure`) and undoes it, and widens its thresholds by the frame's own noise level.
+Where no background-only clip exists, :func:`estimate_background` finds the empty scene in
+frames sampled across a video in which people come, stand and go (the frames that show only
+the room, rather than a per-pixel median that keeps a ghost of people who stood still).
+
 Frames are ``(H, W, 3)`` ``uint8`` BGR, as read by :mod:`pipeline.vision.video`.
 """
 
@@ -401,12 +408,11 @@ class HorprasertSubtractor(BackgroundSubtractor):
       distortions are computed — for the training frames too, so their spreads hold noise,
       not the camera's drift.
     - **Noise** (``adapt_noise``): a compressed video's noise changes from frame to frame (on
-      the real recording the static background is quantised ≈ 3× more coarsely while someone
+      the real recording the static background is quantised 2–3× more coarsely while someone
       moves than in the empty frames the model learnt from). ``k = max(1, m / m₀)``, where
       ``m`` is the median ``ĈD`` over the frame's probable background (the exposure fit's
-      inliers) and ``m₀`` the same over the training frames, at least
-      :data:`RAYLEIGH_MEDIAN` (the median of ``ĈD`` for noise exactly as modelled); the
-      thresholds are scaled by ``k``.
+      inliers) and ``m₀`` the largest such median of a training frame (the thresholds were
+      chosen over all of them); the thresholds are scaled by ``k``.
 
     Parameters
     ----------
@@ -428,9 +434,8 @@ class HorprasertSubtractor(BackgroundSubtractor):
     std_ : ``(H, W, 3)`` float32, ``s`` after the lower bound.
     alpha_rms_, cd_rms_ : ``(H, W)`` float32, ``a`` and ``b``.
     tau_cd_, tau_alpha1_, tau_alpha2_ : the automatic thresholds (normalised units).
-    cd_median_ : ``m₀``, the largest over the training frames of the median ``ĈD`` of their
-        background (the thresholds were chosen over all of them; before the
-        lower bound :data:`RAYLEIGH_MEDIAN`).
+    noise_reference_ : ``m₀``, the largest over the training frames of the median ``ĈD`` of
+        their background (:data:`RAYLEIGH_MEDIAN` if the training frames do not vary at all).
     """
 
     min_frames = 2
@@ -540,10 +545,12 @@ class HorprasertSubtractor(BackgroundSubtractor):
         cd_hat_at_exposure_pixels = cd_at_exposure_pixels / self.cd_rms_.ravel()[self._exposure_pixels]
         medians = [np.median(values[inliers]) for values, inliers in zip(cd_hat_at_exposure_pixels, exposure_inliers)
                    if inliers.any()]
-        self.cd_median_ = float(np.max(medians)) if medians else 0.0
-        # Identical training frames (one clean image) measure no noise: the model's own
-        # assumption, noise exactly at the spreads' lower bounds, stands in for it.
-        self._cd_median_reference = self.cd_median_ if self.cd_median_ > NO_VARIATION else RAYLEIGH_MEDIAN
+        # The thresholds were chosen over all training frames, so a frame is noisier than
+        # they allow for only when it is noisier than the noisiest of them. Identical training
+        # frames (one clean image) measure no noise: the model's own assumption, noise exactly
+        # at the spreads' lower bounds, stands in for it.
+        noisiest = float(np.max(medians)) if medians else 0.0
+        self.noise_reference_ = noisiest if noisiest > NO_VARIATION else RAYLEIGH_MEDIAN
 
     def _set_exposure_reference(self, mean: np.ndarray) -> None:
         self._exposure_reference = np.ascontiguousarray(mean.reshape(-1, 3)[self._exposure_pixels].T, np.float32)
@@ -554,7 +561,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         """The camera's colour map of one ``(H, W, 3)`` uint8 frame onto the background mean
         (:func:`fit_exposure` on about :data:`EXPOSURE_SAMPLES` grid pixels): ``frame ≈ gain ·
         mean_ + offset`` on its background, BGR. With ``compensate_exposure`` off, the identity
-        map, its inliers the pixels within :data:`EXPOSURE_WINDOWS`\\ [-1] of the mean."""
+        map, its inliers the pixels within the last of :data:`EXPOSURE_WINDOWS` of the mean."""
         observed = frame.reshape(-1, 3)[self._exposure_pixels].T
         if self.compensate_exposure:
             return fit_exposure(observed, self._exposure_reference)
@@ -598,7 +605,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         if not self.adapt_noise or not exposure.inliers.any():
             return 1.0
         median = float(np.median(cd_hat.ravel()[self._exposure_pixels[exposure.inliers]]))
-        return max(1.0, median / self._cd_median_reference)
+        return max(1.0, median / self.noise_reference_)
 
     def _measure(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """``(α, ĈD, k)`` of one checked frame."""

@@ -12,10 +12,23 @@ Two sequences, each with background-only training frames, test frames and true m
   ``../shared/data/video/wallflower-camouflage`` with its protocol: train on frames 0–199, run
   on 200–251, score frame 251 against the hand-segmented mask (thresholded at 128).
 
+And one real recording without true masks, ``../shared/data/video/one-by-one-person-detection.mp4``
+(people in turn walk in, stand at a table for most of the clip, leave; the camera's automatic
+exposure re-balances when dark-clothed people come in), at the pipeline's processing size
+(320 wide), scored on what is known about it (:func:`real_video_report`): the foreground on
+the frames its SOURCES.md lists as background only, and on frames with a person the recall of
+a pseudo-truth (the strong change against the nearest empty frame, its largest blob) and the
+foreground outside that person's neighbourhood. Each subtractor is learnt three ways: the
+pipeline's automatic background (:func:`~pipeline.vision.background.estimate_background`), the
+per-pixel median it replaced, and the first 50 frames.
+
 Printed (one JSON object)::
 
     {"sequences": {NAME: {METHOD: {"f1", "precision", "recall", "fps"}}},
      "parameters": {NAME: {...what each sequence ran with...}},
+     "real_video": {"one_by_one": {BACKGROUND: {VARIANT: {"empty_fg", "empty_frames_over_1pct",
+                                                          "person_recall", "person_fg_outside", "fps"}}},
+                    "parameters": {...}},
      "skipped": {NAME: "why"}}          # only when a sequence's data is missing
 
 F1 pools the pixel counts of every scored frame (frames where the person is visible). ``fps``
@@ -146,6 +159,99 @@ def evaluate(sequence: Sequence, methods=tuple(METHODS)) -> dict[str, dict[str, 
     return report
 
 
+#: The frames of one-by-one-person-detection.mp4 with only the background (its SOURCES.md).
+ONE_BY_ONE_EMPTY = ((0, 60), (203, 227), (452, 501), (702, 744), (874, 920), (1206, 1234), (1366, 1393))
+#: Frames within this many of an empty stretch are left out of the person frames (people entering, leaving).
+ONE_BY_ONE_MARGIN = 5
+#: Grey levels of change (after matching exposure) that make the pseudo-truth's person core.
+PSEUDO_TRUTH_LEVEL = 40
+#: Pixels around the core still counted as the person's neighbourhood (not false foreground).
+PSEUDO_TRUTH_MARGIN = 10
+REAL_VIDEO_VARIANTS = {
+    "horprasert": ("horprasert", {}),
+    "horprasert_no_exposure_or_noise": ("horprasert", {"compensate_exposure": False, "adapt_noise": False}),
+    "mog2": ("mog2", {}),
+}
+
+
+def _pseudo_truth(frames: np.ndarray, empty: np.ndarray, person: np.ndarray, step: int) -> dict[int, tuple]:
+    """Frame → (person core, neighbourhood), ``(H, W)`` bool each: the largest blob of strong
+    change against the nearest empty frame, its exposure matched."""
+    from pipeline.vision.background import fit_exposure
+
+    empties = np.flatnonzero(empty)
+    grid = np.arange(0, frames.shape[1] * frames.shape[2], 7)
+    truth = {}
+    for i in np.flatnonzero(person)[::step]:
+        near = frames[empties[np.argmin(np.abs(empties - i))]].astype(np.float32)
+        frame = frames[i].astype(np.float32)
+        m = fit_exposure(frame.reshape(-1, 3)[grid].T, near.reshape(-1, 3)[grid].T)
+        change = np.abs(frame - (near * m.gain.astype(np.float32) + m.offset.astype(np.float32))).max(axis=2)
+        core = cv2.morphologyEx((change > PSEUDO_TRUTH_LEVEL).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
+        if count > 1 and stats[1:, cv2.CC_STAT_AREA].max() >= 300:
+            blob = labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+            around = cv2.dilate(blob.astype(np.uint8), np.ones((2 * PSEUDO_TRUTH_MARGIN + 1,) * 2, np.uint8)).astype(bool)
+            truth[int(i)] = (blob, around)
+    return truth
+
+
+def real_video_report(path: Path, frame_step: int = 2) -> tuple[dict, dict]:
+    """``({background: {variant: scores}}, parameters)`` on one-by-one-person-detection.mp4 (see
+    the module docstring); every ``frame_step``-th frame is run, in order."""
+    from pipeline.stages import processing_size
+    from pipeline.vision import video as video_io
+    from pipeline.vision.background import AUTO_BACKGROUND_SAMPLES, estimate_background
+
+    info = video_io.probe(path)
+    size = processing_size(info.width, info.height, 320)
+    frames = np.stack(list(video_io.read_frames(path, size=size, strict=False)))
+    empty = np.zeros(len(frames), bool)
+    for first, last in ONE_BY_ONE_EMPTY:
+        empty[first:last + 1] = True
+    person = np.convolve(empty, np.ones(2 * ONE_BY_ONE_MARGIN + 1), "same") == 0
+    truth = _pseudo_truth(frames, empty, person, step=3 * frame_step)
+
+    sampled = frames[::max(1, -(-len(frames) // AUTO_BACKGROUND_SAMPLES))]
+    median = np.median(sampled, axis=0).astype(np.float32)  # the automatic background before estimate_background
+    far = np.abs(sampled.astype(np.float32) - median).max(axis=-1, keepdims=True) > 25
+    backgrounds = {
+        "automatic": estimate_background(sampled).training,
+        "median": np.where(far, median, sampled).astype(np.uint8),
+        "first_50_frames": frames[:50],
+    }
+    report = {}
+    for name, training in backgrounds.items():
+        report[name] = {}
+        for variant, (method, params) in REAL_VIDEO_VARIANTS.items():
+            subtractor = make_subtractor(method, **params).fit(training)
+            empty_fg, recall, outside = [], [], []
+            elapsed = 0.0
+            run = range(0, len(frames), frame_step)
+            for i in run:
+                start = time.perf_counter()
+                mask = subtractor.apply(frames[i])
+                elapsed += time.perf_counter() - start
+                if empty[i]:
+                    empty_fg.append(mask.mean())
+                if i in truth:
+                    core, around = truth[i]
+                    recall.append(np.count_nonzero(mask & core) / np.count_nonzero(core))
+                    outside.append(np.mean(mask & ~around))
+            report[name][variant] = {
+                "empty_fg": round(float(np.mean(empty_fg)), 4),
+                "empty_frames_over_1pct": round(float(np.mean(np.array(empty_fg) > 0.01)), 3),
+                "person_recall": round(float(np.mean(recall)), 3),
+                "person_fg_outside": round(float(np.mean(outside)), 4),
+                "fps": round(len(run) / elapsed, 1),
+            }
+    parameters = {"source": str(path), "size": list(size), "frames": len(frames), "frame_step": frame_step,
+                  "empty_frames": [list(r) for r in ONE_BY_ONE_EMPTY], "person_frames_scored": len(truth),
+                  "automatic_samples": len(sampled), "pseudo_truth": {"change_level": PSEUDO_TRUTH_LEVEL,
+                                                                      "margin_px": PSEUDO_TRUTH_MARGIN}}
+    return report, parameters
+
+
 def eval_background(args) -> int:
     """Print the JSON report of every method on every sequence whose data is available."""
     results, parameters, skipped = {}, {}, {}
@@ -160,6 +266,12 @@ def eval_background(args) -> int:
         results[name] = evaluate(sequence)
         parameters[name] = sequence.parameters
     report = {"sequences": results, "parameters": parameters}
+    real = SHARED_DATA / "video" / "one-by-one-person-detection.mp4"
+    if real.is_file():
+        scores, real_parameters = real_video_report(real)
+        report["real_video"] = {"one_by_one": scores, "parameters": real_parameters}
+    else:
+        skipped["one_by_one"] = f"video {real} not found (set VFRIEND_SHARED_DATA)"
     if skipped:
         report["skipped"] = skipped
     print(json.dumps(report, indent=2))
