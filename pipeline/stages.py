@@ -67,9 +67,9 @@ class PipelineOptions:
     layers, particles : annealed particle filter size (the paper: 10 × 256).
     camera : camera JSON path (default: :meth:`Camera.default` for the processing size).
     process_width : frames are processed at this width, aspect kept (cameras are rescaled).
-    background_frames : learn the background from the first N frames; None → from a robust
-        per-pixel median over frames sampled across the whole video (works when no frame is
-        empty, as long as the person moves).
+    background_frames : learn the background from the first N frames; None → automatically
+        from frames sampled across the whole video: the largest set of frames that agree with
+        each other (the empty scene), see :func:`pipeline.vision.background.estimate_background`.
     background_clip : a separate video of the empty scene, through the same camera, to learn from
         (the most faithful choice: it has the real sensor noise and compression).
     background_image : a clean background image instead (for example render-actor's background.png);

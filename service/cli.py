@@ -120,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layers", type=_positive_int, default=10)
     p.add_argument("--particles", type=_positive_int, default=256)
     p.add_argument("--background-frames", type=_positive_int, default=None,
-                   help="learn the background from the first N frames (default: a robust median over the whole video)")
+                   help="learn the background from the first N frames (default: found automatically in frames sampled across the video)")
     p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
     p.add_argument("--max-frames", type=_positive_int, default=None, help="track only the first N frames")
     p.add_argument("--calibrate", action="store_true", help="estimate the camera from the people in the video first (see vfriend calibrate)")
@@ -132,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("video")
     p.add_argument("--stature", type=float, default=1.7, help="the people's assumed height, metres (default 1.7)")
     p.add_argument("--background-frames", type=_positive_int, default=None,
-                   help="learn the background from the first N frames (default: a robust median over the whole video)")
+                   help="learn the background from the first N frames (default: found automatically in frames sampled across the video)")
     p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
     p.add_argument("--max-frames", type=_positive_int, default=None, help="look at only the first N frames")
     p.add_argument("--out", required=True, help="output camera.json")
@@ -171,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layers", type=_positive_int, default=10)
     p.add_argument("--particles", type=_positive_int, default=256)
     p.add_argument("--background-frames", type=_positive_int, default=None,
-                   help="learn the background from the first N frames (default: a robust median over the whole video)")
+                   help="learn the background from the first N frames (default: found automatically in frames sampled across the video)")
     p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
     p.add_argument("--max-frames", type=_positive_int, default=None, help="process only the first N frames")
     p.add_argument("--overlay-skeleton", action="store_true", help="draw the tracked person's skeleton too")
