@@ -1,10 +1,11 @@
-"""Frames per second of the annealed particle filter against a per-particle likelihood.
+"""Frames per second of the annealed particle filter against a per-particle likelihood, and its
+world-frame accuracy on the demo's video before and after the depth/heading work.
 
-The tracker (``pipeline.vision.apf.AnnealedParticleFilter``, the paper's 10 layers × 256
-particles) follows person A of a synthetic handshake (``synthesize("handshake")``, take 3),
-rendered to silhouettes by ``pipeline.vision.render.project_silhouette`` through the default
-camera at 320×240 and 640×480, with a PCA (95 % energy) and a 20-state HMM trained on takes
-0–2. Rendering and training are not timed.
+``cases`` — speed: the tracker (``pipeline.vision.apf.AnnealedParticleFilter``, the paper's 10
+layers × 256 particles) follows person A of a synthetic handshake (``synthesize("handshake")``,
+take 3), rendered to exact silhouettes by ``pipeline.vision.render.project_silhouette`` through
+the default camera at 320×240 and 640×480 (``margin=0``: exact masks), with a PCA (95 % energy)
+and a 20-state HMM trained on takes 0–2. Rendering and training are not timed.
 
 - ``fps``: frames tracked per second after the first frame (``time.perf_counter`` over the
   whole ``step``: silhouette maps, prediction, 10 annealing layers, estimate), the faster of
@@ -21,7 +22,20 @@ camera at 320×240 and 640×480, with a PCA (95 % energy) and a 20-state HMM tra
   particles gains from what vectorising over points and cones gains.
 - ``mpjpe_mm``: mean per-joint position error of the fast run against the rendered truth.
 
-Prints ONE JSON object: ``{"cases": [...], "parameters": {...}}``.
+``demo`` — what ``vfriend demo`` tracks: the held-out handshake take of
+``pipeline.scenario.render_scenario`` (320×240 video of a procedural room, soft shadow, sensor
+noise, mp4), silhouettes by Horprasert learnt from the clip of the empty room
+(``pipeline.stages.fit_background``, as the pipeline does), the demo's model
+(``train_demo_model``), tracked with the defaults (``after``) and with the three changes of
+this work switched off (``before``: ``opening=0`` no silhouette opening, ``margin=0`` no
+silhouette margin, ``mode_separation=2π`` no heading contests), the two runs alternating
+``REPEATS`` times in the same process. Per run: ``fps`` / ``cpu_fps`` (the faster repeat),
+``world_mpjpe_mm``, ``body_frame_mpjpe_mm`` (root and heading removed),
+``root_error_cm`` (floor position of the root), ``depth_error_cm`` (its signed component along
+the camera's line of sight, negative = too near), ``heading_error_deg`` (mean absolute) and
+``heading_within_20deg`` (fraction of frames), over all frames after the first.
+
+Prints ONE JSON object: ``{"cases": [...], "demo": {...}, "parameters": {...}}``.
 
 Run: ``.venv/bin/python bench/apf.py``
 """
@@ -32,6 +46,7 @@ import json
 import os
 import platform
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,7 +56,7 @@ import numpy as np
 # bench/pipeline.py would shadow the pipeline package.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline import skeleton  # noqa: E402
+from pipeline import evaluate, skeleton  # noqa: E402
 from pipeline.mocap.synth import synthesize  # noqa: E402
 from pipeline.models import features  # noqa: E402
 from pipeline.models.hmm import GaussianHMM  # noqa: E402
@@ -59,6 +74,8 @@ BASELINE_FRAMES = 2
 REPEATS = 2
 N_STATES = 20
 SEED = 0
+#: The tracker before this work: no silhouette opening, no margin, no heading contests.
+BEFORE = {"opening": 0, "margin": 0.0, "mode_separation": 2 * np.pi}
 
 
 class PerParticleLikelihood:
@@ -88,7 +105,7 @@ def run_case(size, pca, hmm, truth, stature):
     camera = Camera.default(*size)
     silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
     tracker = AnnealedParticleFilter(pca, hmm, camera, stature, n_layers=N_LAYERS, n_particles=N_PARTICLES,
-                                     random_state=SEED)
+                                     random_state=SEED, margin=0.0)
     fps, cpu_fps, init_s = 0.0, 0.0, np.inf
     for _ in range(REPEATS):  # the same track each time (reset re-seeds); keep the fastest run
         tracker.reset()
@@ -134,14 +151,64 @@ def run_case(size, pca, hmm, truth, stature):
     }
 
 
+def world_errors(poses: np.ndarray, truth: np.ndarray, camera: Camera) -> dict:
+    """World-frame errors of tracked ``poses`` ``(T, 14, 3)`` against ``truth`` ``(T, 14, 3)`` (see the module docstring)."""
+    root, true_root = features.root_position(poses), features.root_position(truth)
+    sight = true_root - camera.position[[0, 2]]
+    sight /= np.linalg.norm(sight, axis=1, keepdims=True)
+    heading = np.degrees(np.abs(np.angle(np.exp(1j * (features.heading(poses) - features.heading(truth))))))
+    return {
+        "world_mpjpe_mm": round(1000 * evaluate.mpjpe(poses, truth), 1),
+        "body_frame_mpjpe_mm": round(1000 * evaluate.mpjpe(features.to_body_frame(poses)[0], features.to_body_frame(truth)[0]), 1),
+        "root_error_cm": round(float(100 * np.linalg.norm(root - true_root, axis=1).mean()), 1),
+        "depth_error_cm": round(float(100 * ((root - true_root) * sight).sum(axis=1).mean()), 1),
+        "heading_error_deg": round(float(heading.mean()), 1),
+        "heading_within_20deg": round(float((heading < 20).mean()), 3),
+    }
+
+
+def run_demo() -> dict:
+    """The demo's take through Horprasert, tracked before and after (see the module docstring)."""
+    from pipeline.scenario import render_scenario, train_demo_model
+    from pipeline.stages import PipelineOptions, fit_background
+    from pipeline.vision import video as video_io
+
+    bundle = train_demo_model("handshake")
+    with tempfile.TemporaryDirectory() as folder:
+        scenario = render_scenario("handshake", folder)
+        camera = Camera.load(scenario.camera)
+        options = PipelineOptions(camera=str(scenario.camera), background_clip=str(scenario.background_clip))
+        subtractor = fit_background(scenario.video, (camera.width, camera.height), options)
+        silhouettes = [subtractor.apply(frame) for frame in video_io.read_frames(scenario.video, size=(camera.width, camera.height))]
+    truth = scenario.take.a.positions
+    stature = float(bundle.info["stature"]["mean"])
+    runs = {}
+    for _ in range(REPEATS):
+        for name, settings in (("before", BEFORE), ("after", {})):
+            tracker = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, stature, n_layers=N_LAYERS,
+                                             n_particles=N_PARTICLES, random_state=SEED, **settings)
+            tracker.step(silhouettes[0])
+            start, cpu = time.perf_counter(), time.process_time()
+            poses = np.array([tracker.step(s).pose for s in silhouettes[1:]])
+            fps = (len(silhouettes) - 1) / (time.perf_counter() - start)
+            cpu_fps = (len(silhouettes) - 1) / (time.process_time() - cpu)
+            best = runs.get(name, {"fps": 0.0, "cpu_fps": 0.0})
+            runs[name] = {"fps": round(max(fps, best["fps"]), 1), "cpu_fps": round(max(cpu_fps, best["cpu_fps"]), 1),
+                          **world_errors(poses, truth[1:], camera)}
+    return {**runs, "frames": len(silhouettes), "size": f"{camera.width}x{camera.height}", "stature_m": round(stature, 3),
+            "true_stature_m": round(skeleton.height(truth), 3), "before_settings": {k: round(v, 4) for k, v in BEFORE.items()}}
+
+
 def main() -> None:
     takes = synthesize("handshake", takes=4, seed=SEED)
     pca, hmm = train_models(takes[:3])
     truth = takes[3].a.positions[:FRAMES]
     stature = skeleton.height(truth)
     cases = [run_case(size, pca, hmm, truth, stature) for size in SIZES]
+    demo = run_demo()
     print(json.dumps({
         "cases": cases,
+        "demo": demo,
         "parameters": {
             "motion": "synthesize('handshake', takes=4, seed=0): train takes 0-2, track take 3 person A",
             "pca_components": int(pca.n_components_), "hmm_states": N_STATES, "stature_m": round(stature, 3),

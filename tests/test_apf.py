@@ -2,6 +2,7 @@
 
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
 
@@ -125,6 +126,61 @@ def test_tracks_person_a_of_a_synthetic_handshake(camera):
     results = tracker.track([project_silhouette(p, camera, stature) for p in truth])
     error = per_frame_error(results, truth)
     assert error.mean() < 80.0 and np.median(error) < 60.0, error.round()
+
+
+@pytest.mark.slow
+def test_world_position_and_heading_on_the_demo_video(tmp_path):
+    # The demo's job end to end up to the tracker: a held-out handshake take rendered as an mp4
+    # of a room (shadow, sensor noise), Horprasert silhouettes, the demo's model. Before the
+    # silhouette opening, margin and heading contests: 140-320 mm, root 12-28 cm too near,
+    # heading within 20 degrees in 20-80 % of frames (depending on the background subtraction).
+    from pipeline.scenario import render_scenario, train_demo_model
+    from pipeline.stages import PipelineOptions, fit_background
+    from pipeline.vision import video as video_io
+
+    bundle = train_demo_model("handshake")
+    scenario = render_scenario("handshake", tmp_path)
+    camera = Camera.load(scenario.camera)
+    options = PipelineOptions(camera=str(scenario.camera), background_clip=str(scenario.background_clip))
+    subtractor = fit_background(scenario.video, (camera.width, camera.height), options)
+    silhouettes = [subtractor.apply(f) for f in video_io.read_frames(scenario.video, size=(camera.width, camera.height))]
+    tracker = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, float(bundle.info["stature"]["mean"]), random_state=0)
+    results = tracker.track(silhouettes)
+    truth = scenario.take.a.positions
+    root, heading = root_and_heading_errors(results, truth)
+    assert per_frame_error(results, truth).mean() < 100.0
+    assert root.mean() < 8.0, root.round()
+    assert np.mean(heading < 20.0) > 0.85, heading.round()
+
+
+def like_background_subtraction(mask: np.ndarray) -> np.ndarray:
+    """What background subtraction on compressed video makes of an exact mask: one pixel wider all
+    round, and a one-pixel trail (a contact shadow) under the lowest foot."""
+    out = cv2.dilate(mask.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    bottom = np.flatnonzero(out.any(axis=1))[-1]
+    out[bottom + 1:bottom + 7, np.flatnonzero(out[bottom])[0]] = True
+    return out
+
+
+def root_and_heading_errors(results: list[TrackResult], truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: floor-position error of the root (cm) and absolute heading error (degrees)."""
+    poses = np.array([r.pose for r in results])
+    root = 100 * np.linalg.norm(features.root_position(poses) - features.root_position(truth), axis=1)
+    turn = np.angle(np.exp(1j * (features.heading(poses) - features.heading(truth))))
+    return root, np.degrees(np.abs(turn))
+
+
+def test_root_depth_and_heading_on_inflated_silhouettes(models, camera):
+    # Seen in profile, as person A of an interaction is, through silhouettes as wide as background
+    # subtraction leaves them: without the opening the trail under the foot put the root 30 cm
+    # too near the camera; without the margin the wider silhouette put it 7-8 cm too near.
+    pca, hmm = models
+    truth, silhouettes = render(walk_in_place(30, phase=0.7), (-0.4, 0.0), 0.0, camera)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, random_state=0)
+    root, heading = root_and_heading_errors(tracker.track([like_background_subtraction(s) for s in silhouettes]), truth)
+    assert root.mean() < 6.5 and root.max() < 15.0, root.round()
+    assert np.all(heading < 20.0), heading.round()
+    assert tracker.current_margin == pytest.approx(1.0, abs=0.3)  # the margin it estimated
 
 
 def test_a_small_filter_tracks_too(models, camera):

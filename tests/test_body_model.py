@@ -194,6 +194,21 @@ def test_the_margin_puts_an_inflated_silhouette_at_the_right_distance(scene, cam
     assert abs(shifts[np.argmin(allowed)]) < 0.03
 
 
+def test_outline_offset_measures_how_far_a_silhouette_reaches_beyond_the_body(scene, camera):
+    pose, _ = scene
+    exact = project_silhouette(pose, camera, STATURE)
+    assert abs(bm.outline_offset(exact, pose, camera, STATURE)) < 0.1
+    inflated = cv2.dilate(exact.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    assert bm.outline_offset(inflated, pose, camera, STATURE) == pytest.approx(1.0, abs=0.15)
+    eroded = cv2.erode(exact.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    assert bm.outline_offset(eroded, pose, camera, STATURE) == pytest.approx(-1.0, abs=0.15)
+    # A limb in the wrong place costs about as many pixels on each side.
+    local, root, heading = features.to_body_frame(pose)
+    local[skeleton.INDEX["right_wrist"]] = local[skeleton.INDEX["right_elbow"]] + [0.0, 0.25, 0.0]
+    assert abs(bm.outline_offset(inflated, features.from_body_frame(local, root, heading), camera, STATURE) - 1.0) < 0.3
+    assert np.isnan(bm.outline_offset(exact, pose + [0.0, 0.0, 10.0], camera, STATURE))  # behind the camera
+
+
 def test_bad_inputs_are_reported(camera):
     with pytest.raises(InputError, match="silhouette"):
         bm.Observation.from_silhouette(np.zeros((120, 160), bool), camera)

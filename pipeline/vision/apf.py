@@ -52,7 +52,7 @@ import numpy as np
 from .. import skeleton
 from ..errors import InputError
 from ..models import features
-from .body_model import ConeBodyModel, Likelihood, Observation
+from .body_model import ConeBodyModel, Likelihood, Observation, outline_offset
 from .camera import Camera
 
 
@@ -215,7 +215,8 @@ class AnnealedParticleFilter:
                  init_layers: int | None = None, init_headings: int = 8, init_root_spread: float = 0.15,
                  init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
                  recover_after: int = 3, mode_separation: float = np.pi / 3, rival_ratio: float = 1.15,
-                 contest_frames: int = 8, working_width: int = 160, opening: int = 3, margin: float = 1.0, body: ConeBodyModel | None = None):
+                 contest_frames: int = 8, working_width: int = 160, opening: int = 3, margin: float | None = None,
+                 margin_start: float = 0.5, margin_every: int = 3, margin_window: int = 15, max_margin: float = 3.0, body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
         if n_particles < 2:
@@ -249,7 +250,11 @@ class AnnealedParticleFilter:
         self.contest_frames = int(contest_frames)
         self.working_width = int(working_width)
         self.opening = int(opening)
-        self.margin = float(margin)
+        self.margin = None if margin is None else float(margin)
+        if margin_every < 1 or margin_window < 1:
+            raise InputError("margin_every/margin_window", f"must be at least 1, got {margin_every} and {margin_window}")
+        self.margin_start, self.max_margin = float(margin_start), float(max_margin)
+        self.margin_every, self.margin_window = int(margin_every), int(margin_window)
         self.body = body if body is not None else ConeBodyModel(self.stature)
         self.likelihood = Likelihood(self.body)
         self._check_models()
@@ -313,6 +318,9 @@ class AnnealedParticleFilter:
         self._scores = [0.0, 0.0]  # summed costs of the current particles and the rival
         self._handicaps = [1.0, 1.0]  # factors on those sums when they are compared
         self._contest_left = 0  # frames left in the contest
+        self._margin = self.margin_start if self.margin is None else self.margin
+        self._offsets: deque[float] = deque(maxlen=self.margin_window)  # measured silhouette margins
+        self._tracked_frames = 0
         self.root = np.zeros((self.n_particles, 2))
         self.heading = np.zeros(self.n_particles)
         self.coefficients = np.zeros((self.n_particles, self.n_components))
@@ -322,7 +330,7 @@ class AnnealedParticleFilter:
     def step(self, silhouette: np.ndarray) -> TrackResult:
         """Track one frame: ``silhouette`` ``(H, W)`` bool at the camera's size → :class:`TrackResult`."""
         obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.working_width,
-                                          open_size=self.opening, margin=self.margin)
+                                          open_size=self.opening, margin=self.current_margin)
         if obs.empty:
             if self._initialised:
                 self._predict()
@@ -345,7 +353,15 @@ class AnnealedParticleFilter:
                     result = self._try_recovery(obs, result)
         self._absent = 0
         self._costs.append(self._cost)
+        self._tracked_frames += 1
+        if self.margin is None and self._tracked_frames % self.margin_every == 0:
+            self._measure_margin(silhouette, obs, result)
         return result
+
+    @property
+    def current_margin(self) -> float:
+        """The silhouette margin in use, pixels of the silhouettes (``margin``, or the running estimate)."""
+        return self._margin
 
     def track(self, silhouettes) -> list[TrackResult]:
         """Track a sequence: an iterable of ``(H, W)`` bool silhouettes → one result per frame."""
@@ -590,6 +606,21 @@ class AnnealedParticleFilter:
         self._cost = float(terms.total[0])
         confidence = float(np.clip(terms.coverage[0] * (1.0 - terms.inside[0]), 0.0, 1.0))
         return TrackResult(pose, root, heading, coefficients, state, confidence)
+
+    def _measure_margin(self, silhouette: np.ndarray, obs: Observation, result: TrackResult) -> None:
+        """Update the margin estimate: the median of recent :func:`outline_offset` of good estimates.
+
+        Only frames whose estimate is trusted count (confidence at least ``recover_below``, no
+        contest on). The likelihood's fit shares the margin it is given between the cones'
+        widening and a nearer, larger body, so the offset measured at the fitted pose lies
+        between the margin in use and the true one; repeated, the estimate converges to it.
+        """
+        if result.confidence < self.recover_below or self._rival is not None:
+            return
+        offset = outline_offset(silhouette, result.pose, self.camera, self.stature, self.opening, obs.bbox)
+        if np.isfinite(offset):
+            self._offsets.append(offset)
+            self._margin = float(np.clip(np.median(self._offsets), 0.0, self.max_margin))
 
     def _update_velocity(self, result: TrackResult) -> None:
         if self._last is not None:

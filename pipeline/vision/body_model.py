@@ -414,6 +414,38 @@ class Observation:
                    max(1.0, extent_cap * person_height), n_pixels, bbox, bottom, float(margin) * sx)
 
 
+def outline_offset(silhouette: np.ndarray, pose: np.ndarray, camera: Camera, stature: float, open_size: int = 3,
+                   box: tuple[int, int, int, int] | None = None) -> float:
+    """How far, in pixels, a silhouette reaches beyond the outline of the body in ``pose`` on average.
+
+    ``silhouette``: ``(H, W)`` bool at the camera's size (opened as :meth:`Observation.from_silhouette`
+    does); ``pose``: ``(14, 3)`` world metres; the body is the cone body of ``stature`` metres as
+    :func:`pipeline.vision.render.project_silhouette` draws it. Returns (silhouette pixels off
+    the body − body pixels off the silhouette) / the length of the body's outline: about the
+    silhouette's margin (see :attr:`Observation.margin`) when the pose is right, since a
+    misplaced limb costs about as many pixels on each side; negative where the silhouette
+    misses parts of the body. Only pixels within 4 of the person's ``box`` (``(x0, y0, x1, y1)``
+    inclusive, default: the whole image) and the body's own box count. NaN when the body is
+    not in view.
+    """
+    from .render import project_silhouette
+
+    body = project_silhouette(pose, camera, stature)
+    rows, cols = np.flatnonzero(body.any(axis=1)), np.flatnonzero(body.any(axis=0))
+    if len(rows) == 0:
+        return float("nan")
+    mask = np.ascontiguousarray(silhouette, dtype=bool)
+    if open_size > 1:
+        mask = _open(mask, open_size)
+    x0, y0, x1, y1 = (0, 0, camera.width - 1, camera.height - 1) if box is None else box
+    x0, y0 = max(0, min(x0, cols[0]) - 4), max(0, min(y0, rows[0]) - 4)
+    x1, y1 = min(camera.width, max(x1, cols[-1]) + 5), min(camera.height, max(y1, rows[-1]) + 5)
+    body, mask = body[y0:y1, x0:x1], mask[y0:y1, x0:x1]
+    inner = cv2.erode(body.view(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    outline = np.count_nonzero(body) - np.count_nonzero(inner)
+    return (np.count_nonzero(mask & ~body) - np.count_nonzero(body & ~mask)) / max(outline, 1)
+
+
 def _open(mask: np.ndarray, size: int) -> np.ndarray:
     opened = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, np.ones((size, size), np.uint8)).view(bool)
     if 2 * np.count_nonzero(opened) < np.count_nonzero(mask):
