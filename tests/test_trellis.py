@@ -195,14 +195,67 @@ def test_feature_sizes_of_different_joint_sets():
     np.testing.assert_array_equal(online, out)
 
 
+# ---------------------------------------------------------------------------- carried successors
+
+
+def _seams(g):
+    rows = g.indices_
+    return int(np.sum(g.successor_[rows[:-1]] != rows[1:]))
+
+
+@pytest.mark.parametrize("method", ["viterbi", "paper"])
+def test_carried_successors_join_the_nearest_candidates(training, method):
+    a, b, lengths = training
+    g = TrellisGenerator(method=method, n_candidates=6, n_carried=3).fit(a, b, lengths)
+    a_input, _ = _held_out(0, frames=50)
+    g.generate(a_input)
+    nearest = g.candidates(a_input)
+    np.testing.assert_array_equal(g.columns_[0], nearest[0])
+    extra_rows = 0
+    for t in range(1, len(a_input)):
+        column = g.columns_[t]
+        np.testing.assert_array_equal(column[:6], nearest[t])
+        extra = column[6:]
+        assert len(extra) <= 3 and len(set(column.tolist())) == len(column)
+        assert set(extra.tolist()) <= set(g.successor_[g.columns_[t - 1]].tolist())
+        extra_rows += len(extra)
+    assert extra_rows > 0  # the nearest frames alone often miss a take's next frame
+
+
+def test_viterbi_finds_the_cheapest_path_through_the_carried_lattice():
+    rng = np.random.default_rng(2)
+    a, b = np.cumsum(rng.normal(size=(12, 3)), axis=0), rng.normal(size=(12, 2))
+    g = TrellisGenerator(n_candidates=2, n_carried=2, blend_frames=0).fit(a, b, lengths=[5, 7])
+    a_input = a[[2, 3, 9, 10, 4]] + 0.3 * rng.normal(size=(5, 3))
+    g.generate(a_input)
+    best = min(g.path_cost(a_input, np.array(path)) for path in itertools.product(*g.columns_))
+    assert g.cost_ == pytest.approx(best)
+    assert g.path_cost(a_input, g.indices_) == pytest.approx(best)
+
+
+def test_carrying_successors_keeps_to_the_takes(training):
+    """The lattice with carried rows contains the nearest-only one: its best path costs no
+    more, and with the timeline priced it follows takes instead of seaming between them."""
+    a, b, lengths = training
+    nearest_only = TrellisGenerator(n_candidates=8, timeline_weight=10.0).fit(a, b, lengths)
+    carried = TrellisGenerator(n_candidates=8, n_carried=8, timeline_weight=10.0).fit(a, b, lengths)
+    for seed in range(2):
+        a_input, _ = _held_out(seed, frames=150)
+        nearest_only.generate(a_input)
+        carried.generate(a_input)
+        assert carried.cost_ <= nearest_only.cost_ + 1e-9
+        assert _seams(carried) < _seams(nearest_only)
+
+
 # ---------------------------------------------------------------------------- online fixed lag
 
 
 @pytest.mark.parametrize("blend_frames", [0, 4])
 @pytest.mark.parametrize("extra_lag", [0, 7])
-def test_online_equals_offline_when_the_lag_covers_the_input(training, blend_frames, extra_lag):
+@pytest.mark.parametrize("n_carried", [0, 8])
+def test_online_equals_offline_when_the_lag_covers_the_input(training, blend_frames, extra_lag, n_carried):
     a, b, lengths = training
-    g = TrellisGenerator(blend_frames=blend_frames).fit(a, b, lengths)
+    g = TrellisGenerator(blend_frames=blend_frames, n_carried=n_carried).fit(a, b, lengths)
     a_input, _ = _held_out(3, frames=120)
     offline = g.generate(a_input)
     online = OnlineTrellis(g, lag=len(a_input) + extra_lag)
@@ -225,9 +278,10 @@ def test_online_emits_each_frame_lag_frames_late_in_order(training):
     assert online.flush() == []
 
 
-def test_online_with_a_short_lag_is_about_as_good_as_offline(training):
+@pytest.mark.parametrize("n_carried", [0, 8])
+def test_online_with_a_short_lag_is_about_as_good_as_offline(training, n_carried):
     a, b, lengths = training
-    g = TrellisGenerator().fit(a, b, lengths)
+    g = TrellisGenerator(n_carried=n_carried).fit(a, b, lengths)
     offline, online = [], []
     for seed in range(4):
         a_input, true_b = _held_out(seed)
@@ -259,6 +313,7 @@ def test_online_keeps_only_the_window_and_starts_over_after_flush(training):
     [
         ({"method": "beam"}, "method"),
         ({"n_candidates": 0}, "n_candidates"),
+        ({"n_carried": -1}, "n_carried"),
         ({"blend_frames": -1}, "blend_frames"),
         ({"velocity_weight": -1.0}, "velocity_weight"),
         ({"covariance_floor": 0.0}, "covariance_floor"),

@@ -37,6 +37,20 @@ superscript — but columns are not aligned by ``j`` in any meaningful way, so e
 candidates in consecutive columns is compared. The weighted continuity is
 ``L(i', i) = continuity_weight * D1 + velocity_weight * D2 + timeline_weight * D3``.
 
+Candidates
+----------
+Column ``t`` holds the ``K = n_candidates`` training rows whose A frame is nearest the input
+(D4), and, with ``n_carried = C > 0``, the training successors of the ``C`` cheapest candidates
+of column ``t - 1`` (by the method's forward cost). Nearest neighbours alone do not make a
+lattice in which a path can follow a take: on the real two-person data (hhi-butepage, 32
+nearest of ~1300 frames) the next frame of 43% of the candidates is not among the next
+column's candidates, so a path through them must seam, and the Viterbi path seamed about six
+times a second, two thirds of the seams jumping back a few frames in the same take — the
+friend replayed a fraction of a second over and over instead of moving on. Carried
+successors keep the continuation of the best paths in the lattice, and D3 can then price a
+seam against a continuation that is actually available. They depend only on the previous
+column, so the online window builds the same columns as the offline search.
+
 The two methods
 ---------------
 ``method="viterbi"`` (the default) minimises the additive cost
@@ -89,6 +103,11 @@ class TrellisGenerator:
         error and greedy backward pass).
     n_candidates : K, candidates a column: the training rows whose A frame is nearest the input
         in Mahalanobis distance (all rows when K exceeds the training set).
+    n_carried : the training successors of the previous column's ``n_carried`` cheapest
+        candidates (lowest forward cost: ``delta`` for ``"viterbi"``, the element error ``E``
+        for ``"paper"``) join each column after its K nearest, so a path that follows a take
+        can go on following it where the take's next frame is not among the K nearest A
+        frames (0: the K nearest only). See "Candidates" in the module docstring.
     continuity_weight, velocity_weight, timeline_weight : weights of D1, D2, D3.
     blend_frames : frames over which a seam's pop is eased out (0: output only training rows).
     covariance_floor : eigenvalues of A's covariance below ``covariance_floor`` times the
@@ -106,6 +125,8 @@ class TrellisGenerator:
     Attributes (after :meth:`generate`)
     -----------------------------------
     indices_ : ``(T,)`` int, the chosen training row per input frame.
+    columns_ : the lattice searched: ``T`` arrays of training rows, column ``t`` holding its K
+        nearest (``candidates``) followed by the rows carried into it (``n_carried``).
     cost_ : float, the method's own objective for the chosen path: the additive cost ``C`` for
         ``"viterbi"``, the summed paper error ``sum E`` for ``"paper"``. :meth:`path_cost`
         gives the additive cost of any path, so the two methods can be compared.
@@ -115,6 +136,7 @@ class TrellisGenerator:
         self,
         method: str = "viterbi",
         n_candidates: int = 32,
+        n_carried: int = 0,
         continuity_weight: float = 1.0,
         velocity_weight: float = 1.0,
         timeline_weight: float = 1.0,
@@ -125,6 +147,8 @@ class TrellisGenerator:
             raise InputError("method", f"expected one of {METHODS}, got {method!r}")
         if int(n_candidates) != n_candidates or n_candidates < 1:
             raise InputError("n_candidates", f"expected a positive integer, got {n_candidates!r}")
+        if int(n_carried) != n_carried or n_carried < 0:
+            raise InputError("n_carried", f"expected a non-negative integer, got {n_carried!r}")
         if int(blend_frames) != blend_frames or blend_frames < 0:
             raise InputError("blend_frames", f"expected a non-negative integer, got {blend_frames!r}")
         for name, weight in (
@@ -138,6 +162,7 @@ class TrellisGenerator:
             raise InputError("covariance_floor", f"expected a number in (0, 1), got {covariance_floor!r}")
         self.method = method
         self.n_candidates = int(n_candidates)
+        self.n_carried = int(n_carried)
         self.continuity_weight = float(continuity_weight)
         self.velocity_weight = float(velocity_weight)
         self.timeline_weight = float(timeline_weight)
@@ -211,7 +236,8 @@ class TrellisGenerator:
         self.step_scale_ = step_scale if step_scale > 0 else 1.0
         self.mean_ = a.mean(axis=0)
         self.whitener_ = eigenvectors / np.sqrt(eigenvalues)
-        self._tree = cKDTree(self._whiten(a))
+        self.a_whitened_ = self._whiten(a)
+        self._tree = cKDTree(self.a_whitened_)
         return self
 
     def _check_fitted(self) -> None:
@@ -255,6 +281,26 @@ class TrellisGenerator:
     def candidates(self, a_input) -> np.ndarray:
         """``(T, Da)`` → ``(T, K)`` training rows: each column's candidates, nearest first."""
         return self.candidates_with_distances(a_input)[0]
+
+    def carried(self, previous_rows, previous_cost) -> np.ndarray:
+        """The rows carried into the next column: the training successors of the ``n_carried``
+        cheapest of ``previous_rows`` ``(K1,)`` by ``previous_cost`` ``(K1,)`` → ``(<= n_carried,)``
+        (cheapest first; take ends, which have no successor, dropped)."""
+        if self.n_carried == 0 or previous_rows is None:
+            return np.empty(0, dtype=np.intp)
+        cheapest = np.argsort(previous_cost, kind="stable")[: self.n_carried]
+        successors = self.successor_[np.asarray(previous_rows)[cheapest]]
+        return successors[successors >= 0].astype(np.intp)
+
+    def column(self, rows, d4, carried, whitened_input) -> tuple[np.ndarray, np.ndarray]:
+        """One column of the lattice: the K nearest ``rows`` ``(K,)`` with their ``d4`` ``(K,)``,
+        followed by the ``carried`` rows not already among them with their D4 against the
+        ``whitened_input`` row ``(Da,)`` → ``(rows (K + C,), d4 (K + C,))``."""
+        extra = carried[~np.isin(carried, rows)]
+        if extra.size == 0:
+            return rows, d4
+        extra_d4 = np.sqrt(np.sum((self.a_whitened_[extra] - whitened_input) ** 2, axis=1))
+        return np.concatenate([rows, extra]), np.concatenate([d4, extra_d4])
 
     def continuity_terms(self, previous_rows, rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unweighted ``(D1, D2, D3)``, each ``(K1, K2)``, from ``previous_rows`` ``(K1,)`` to ``rows`` ``(K2,)``."""
@@ -313,42 +359,53 @@ class TrellisGenerator:
         one poor choice at the end propagates back through the take; and nothing is optimal
         for any stated objective.
         """
-        rows, d4 = self.candidates_with_distances(a_input)
+        self._check_fitted()
+        a = _matrix(a_input, "a_input", columns=self.a_frames_.shape[1])
+        nearest, nearest_d4 = self.candidates_with_distances(a)
+        whitened = self._whiten(a)
         if self.method == "viterbi":
-            path, self.cost_ = self._viterbi(rows, d4)
+            rows, path, self.cost_ = self._viterbi(nearest, nearest_d4, whitened)
         else:
-            path, self.cost_ = self._paper(rows, d4)
-        self.indices_ = rows[np.arange(len(path)), path]
+            rows, path, self.cost_ = self._paper(nearest, nearest_d4, whitened)
+        self.columns_ = rows
+        self.indices_ = np.array([column[j] for column, j in zip(rows, path)], dtype=np.intp)
         blender = SeamBlender(self)
         return np.stack([blender.step(row) for row in self.indices_])
 
-    def _viterbi(self, rows: np.ndarray, d4: np.ndarray) -> tuple[np.ndarray, float]:
-        n_frames, k = rows.shape
-        backpointers = np.zeros((n_frames, k), dtype=np.intp)
-        delta = d4[0]
+    def _viterbi(self, nearest, nearest_d4, whitened):
+        """Forward pass column by column, then backtrack → ``(rows [T × (K_t,)], path (T,), cost)``."""
+        n_frames = len(nearest)
+        rows, backpointers = [nearest[0]], [np.zeros(len(nearest[0]), dtype=np.intp)]
+        delta = nearest_d4[0]
         for t in range(1, n_frames):
-            delta, backpointers[t] = viterbi_step(delta, self.link_cost(rows[t - 1], rows[t]), d4[t])
+            column, d4 = self.column(nearest[t], nearest_d4[t], self.carried(rows[-1], delta), whitened[t])
+            delta, pointers = viterbi_step(delta, self.link_cost(rows[-1], column), d4)
+            rows.append(column)
+            backpointers.append(pointers)
         path = np.empty(n_frames, dtype=np.intp)
         path[-1] = np.argmin(delta)
         for t in range(n_frames - 1, 0, -1):
-            path[t - 1] = backpointers[t, path[t]]
-        return path, float(delta[path[-1]])
+            path[t - 1] = backpointers[t][path[t]]
+        return rows, path, float(delta[path[-1]])
 
-    def _paper(self, rows: np.ndarray, d4: np.ndarray) -> tuple[np.ndarray, float]:
-        n_frames = rows.shape[0]
-        error = np.empty_like(d4)
-        error[0] = d4[0]
+    def _paper(self, nearest, nearest_d4, whitened):
+        """Element errors column by column, then the greedy backward pass → ``(rows, path, cost)``."""
+        n_frames = len(nearest)
+        rows, d4s, errors = [nearest[0]], [nearest_d4[0]], [nearest_d4[0]]
         for t in range(1, n_frames):
-            error[t] = d4[t] * self.link_cost(rows[t - 1], rows[t]).min(axis=0)
+            column, d4 = self.column(nearest[t], nearest_d4[t], self.carried(rows[-1], errors[-1]), whitened[t])
+            errors.append(d4 * self.link_cost(rows[-1], column).min(axis=0))
+            rows.append(column)
+            d4s.append(d4)
         path = np.empty(n_frames, dtype=np.intp)
-        path[-1] = np.argmin(error[-1])
+        path[-1] = np.argmin(errors[-1])
         cost = 0.0
         for t in range(n_frames - 2, -1, -1):
             chosen = path[t + 1]
-            link = self.link_cost(rows[t], rows[t + 1, chosen : chosen + 1])[:, 0] * d4[t + 1, chosen]
-            path[t] = np.argmin(error[t] + link)
+            link = self.link_cost(rows[t], rows[t + 1][chosen : chosen + 1])[:, 0] * d4s[t + 1][chosen]
+            path[t] = np.argmin(errors[t] + link)
             cost += link[path[t]]
-        return path, float(cost + d4[0, path[0]])
+        return rows, path, float(cost + d4s[0][path[0]])
 
 
 def viterbi_step(previous_delta: np.ndarray, link: np.ndarray, d4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
