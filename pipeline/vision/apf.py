@@ -15,7 +15,8 @@ One frame:
    ``c' = c + κ(μ_s - c) + σ_dyn L_s z``; move root and heading by the tracker's current
    velocity plus noise.
 2. **Anneal.** For layers ``m = 1 … M``: weight every particle by ``exp(-β_m cost)`` where
-   ``cost`` is :class:`~pipeline.vision.body_model.Likelihood`'s silhouette cost and ``β_m``
+   ``cost`` is :class:`~pipeline.vision.body_model.Likelihood`'s silhouette cost (plus, while
+   the person walks, a prior that they face the way they go) and ``β_m``
    is chosen so that the effective number of particles, ``(Σw)² / Σw²``, is
    ``survival_rate × n_particles`` (Deutscher's survival rate α; solved by a vectorised
    section search over log β). Between layers, resample and diffuse with the dynamics'
@@ -40,6 +41,18 @@ Recovery: after ``recover_after`` frames in a row whose estimate is poor (confid
 re-initialises on the current silhouette and keeps whichever estimate fits it better. A
 frame whose silhouette is empty gives a NaN pose with confidence 0; the particles only follow
 the dynamics through it.
+
+Heading modes: a silhouette often fits two headings (the mirror image, facing the other way)
+about equally. When an initialisation finds a second mode nearly as good, or a recovery finds
+a better fit in a mode other than the track's, both particle sets are tracked side by side for
+``contest_frames`` frames and the one with the lower summed cost stays; turning the person
+round on a recovery must beat the track's mode by ``rival_ratio``.
+
+World position: the silhouettes are opened (spurs and contact-shadow trails would move the
+bottom edge, the main cue to the distance from the camera) and the cones widened by the
+silhouette's margin, estimated from the track (:func:`~pipeline.vision.body_model.outline_offset`):
+background subtraction makes a person look about a pixel wider, hence nearer and turned
+toward the camera.
 """
 
 from __future__ import annotations
@@ -194,10 +207,19 @@ class AnnealedParticleFilter:
         finds a better fit in a mode other than the track's, both are tracked side by side
         for ``contest_frames`` frames and the one with the lower summed cost is kept.
     working_width : width of the likelihood's internal maps (see :class:`Observation`).
-    opening, margin : how the silhouettes are cleaned and how far (pixels of the silhouette)
-        they are expected to reach beyond the body's outline: ``open_size`` and ``margin`` of
-        :meth:`Observation.from_silhouette`. The default margin of 1 pixel is what the
-        pipeline's background subtraction leaves on compressed video; use 0 for exact masks.
+    opening : side of the square the silhouettes are opened with (``open_size`` of
+        :meth:`Observation.from_silhouette`; 0: not opened).
+    margin : how far (pixels of the silhouettes) they reach beyond the body's outline (see
+        :attr:`Observation.margin`); None (the default) estimates it from the track: the
+        median :func:`~pipeline.vision.body_model.outline_offset` of the last
+        ``margin_window`` trusted estimates, measured every ``margin_every`` frames, starting
+        from ``margin_start``, within [0, ``max_margin``]. Background subtraction on
+        compressed video leaves about 0.5–1.5 px; an exact mask 0.
+    walk_prior, walk_speeds, fps : when the tracked root has moved faster than
+        ``walk_speeds[0]`` m/s over the last 10 frames (fully from ``walk_speeds[1]``), the
+        annealing cost gains ``walk_prior × sin²(heading − direction of travel)``: people
+        face the way they walk (or walk straight back), which a silhouette seen from the
+        front hardly shows. ``fps`` is the frame rate of the silhouettes.
     body : a :class:`ConeBodyModel` to use instead of the default one of ``stature``.
 
     Attributes
@@ -216,7 +238,8 @@ class AnnealedParticleFilter:
                  init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
                  recover_after: int = 3, mode_separation: float = np.pi / 3, rival_ratio: float = 1.15,
                  contest_frames: int = 8, working_width: int = 160, opening: int = 3, margin: float | None = None,
-                 margin_start: float = 0.5, margin_every: int = 3, margin_window: int = 15, max_margin: float = 3.0, body: ConeBodyModel | None = None):
+                 margin_start: float = 0.5, margin_every: int = 3, margin_window: int = 15, max_margin: float = 3.0,
+                 walk_prior: float = 0.3, walk_speeds: tuple[float, float] = (0.5, 1.0), fps: float = 30.0, body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
         if n_particles < 2:
@@ -255,6 +278,11 @@ class AnnealedParticleFilter:
             raise InputError("margin_every/margin_window", f"must be at least 1, got {margin_every} and {margin_window}")
         self.margin_start, self.max_margin = float(margin_start), float(max_margin)
         self.margin_every, self.margin_window = int(margin_every), int(margin_window)
+        if len(walk_speeds) != 2 or not 0 <= walk_speeds[0] < walk_speeds[1]:
+            raise InputError("walk_speeds", f"expected two speeds 0 <= low < high in m/s, got {walk_speeds!r}")
+        if not fps > 0:
+            raise InputError("fps", f"must be a positive frame rate, got {fps}")
+        self.walk_prior, self.walk_speeds, self.fps = float(walk_prior), tuple(map(float, walk_speeds)), float(fps)
         self.body = body if body is not None else ConeBodyModel(self.stature)
         self.likelihood = Likelihood(self.body)
         self._check_models()
@@ -321,6 +349,8 @@ class AnnealedParticleFilter:
         self._margin = self.margin_start if self.margin is None else self.margin
         self._offsets: deque[float] = deque(maxlen=self.margin_window)  # measured silhouette margins
         self._tracked_frames = 0
+        self._roots: deque[np.ndarray] = deque(maxlen=10)
+        self._walk_weight, self._walk_direction = 0.0, 0.0
         self.root = np.zeros((self.n_particles, 2))
         self.heading = np.zeros(self.n_particles)
         self.coefficients = np.zeros((self.n_particles, self.n_components))
@@ -339,9 +369,11 @@ class AnnealedParticleFilter:
             self._velocity[:] = 0.0
             self._turn = 0.0
             self._rival = None
+            self._roots.clear()
             return self._nobody()
         if not self._initialised or self._absent >= self.recover_after:
             self._costs.clear()
+            self._roots.clear()
             result = self._initialise_on(obs)
         else:
             result = self._follow(obs)
@@ -353,6 +385,7 @@ class AnnealedParticleFilter:
                     result = self._try_recovery(obs, result)
         self._absent = 0
         self._costs.append(self._cost)
+        self._update_walk(result)
         self._tracked_frames += 1
         if self.margin is None and self._tracked_frames % self.margin_every == 0:
             self._measure_margin(silhouette, obs, result)
@@ -501,6 +534,7 @@ class AnnealedParticleFilter:
             self._low_frames = 0
             self._patience = 2 * patience
             return tracked
+        self._roots.clear()
         return found
 
     def _save(self) -> _Hypothesis:
@@ -583,6 +617,8 @@ class AnnealedParticleFilter:
         scale = self.diffusion
         for layer in range(n_layers):
             cost = self.likelihood(self.poses(self.root, self.heading, self.coefficients), obs)
+            if self._walk_weight > 0:
+                cost = cost + self._walk_weight * np.sin(self.heading - self._walk_direction) ** 2
             beta = survival_beta(cost, self.survival_rate)
             w = np.exp(-beta * (cost - cost.min()))
             self.weights = w / w.sum()
@@ -621,6 +657,17 @@ class AnnealedParticleFilter:
         if np.isfinite(offset):
             self._offsets.append(offset)
             self._margin = float(np.clip(np.median(self._offsets), 0.0, self.max_margin))
+
+    def _update_walk(self, result: TrackResult) -> None:
+        """Update the walking-direction prior from the last 10 estimated roots (see ``walk_prior``)."""
+        self._roots.append(result.root)
+        self._walk_weight = 0.0
+        if len(self._roots) == self._roots.maxlen:
+            travel = self._roots[-1] - self._roots[0]
+            speed = np.linalg.norm(travel) / (len(self._roots) - 1) * self.fps
+            low, high = self.walk_speeds
+            self._walk_weight = self.walk_prior * float(np.clip((speed - low) / (high - low), 0.0, 1.0))
+            self._walk_direction = float(np.arctan2(-travel[1], travel[0]))
 
     def _update_velocity(self, result: TrackResult) -> None:
         if self._last is not None:
