@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -176,6 +177,22 @@ def test_online_friend_streams_one_pose_at_a_time(bundle, test_take):
     np.testing.assert_allclose(np.stack([b for _, b in emitted]), bundle.generate(a, lag=4))
 
 
+def test_a_velocity_over_several_frames_is_causal_and_streams_identically(takes, test_take):
+    bundle = train_model(takes, n_states=4, seed=0, parameters=dataclasses.replace(FAST, velocity_frames=3))
+    local = np.concatenate([features.to_body_frame(t.a.positions, bundle.joints)[0] for t in takes[:2]])
+    lengths = [takes[0].frames, takes[1].frames]
+    x = bundle.a_features(local, lengths)
+    z, velocity = np.split(x, 2, axis=1)
+    np.testing.assert_allclose(z, bundle.a_coefficients(local))
+    start = lengths[0]  # the second take starts afresh: no velocity across the boundary
+    for first in (0, start):
+        np.testing.assert_array_equal(velocity[first], 0.0)
+        np.testing.assert_allclose(velocity[first + 2], (z[first + 2] - z[first]) / 2)
+        np.testing.assert_allclose(velocity[first + 7], (z[first + 7] - z[first + 4]) / 3)
+    a = test_take.a.positions
+    np.testing.assert_allclose(bundle.generate(a, lag=len(a)), bundle.generate(a), atol=1e-9)
+
+
 def test_online_paper_method_is_refused(bundle, test_take):
     with pytest.raises(InputError, match="viterbi"):
         bundle.generate(test_take.a.positions, method="paper", lag=3)
@@ -235,6 +252,13 @@ def test_metadata(tmp_path, bundle):
     assert meta["components"] == {"a": bundle.pca_a.n_components_, "b": bundle.pca_b.n_components_}
     assert meta["source"] == "synth:handshake seed 0" and meta["created"]
     assert meta["parameters"]["n_iter"] == 10
+
+
+def test_a_file_without_the_newer_parameters_generates_as_it_was_made(tmp_path, bundle):
+    path = _bundle_file(tmp_path, bundle)
+    _rewrite(path, lambda meta: [meta["parameters"].pop(k) for k in ("n_carried", "velocity_frames")])
+    loaded = ModelBundle.load(path)
+    assert loaded.parameters.n_carried == 0 and loaded.parameters.velocity_frames == 1
 
 
 def test_file_is_loaded_without_pickle(tmp_path, bundle):

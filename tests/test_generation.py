@@ -162,3 +162,30 @@ def test_real_pairs_targets(shared_data):
     assert viterbi < methods["state_mean"]["mpjpe_mm"]
     assert methods["online_viterbi"]["mpjpe_mm"] <= 1.05 * viterbi  # lag 10: at most 5% worse
     assert result["actions"]["waving"]["methods"]["trellis_viterbi"]["contact_error_mm"] is None
+
+
+@pytest.mark.slow
+@pytest.mark.needs_shared_data
+def test_real_friend_follows_the_fist_down_after_the_bump(shared_data):
+    """hhi-butepage parachute, pairs 1-3 → pair 4: after the fist bump both hands come down
+    together. The trellis once replayed a few training frames over and over (about five seams
+    a second), holding B's fist up while A's came down 55-60 cm; its path now follows takes."""
+    from pipeline.mocap.sources import load_interactions_from
+    from pipeline.models.bundle import train_model
+
+    folder = str(shared_data / "hhi-butepage")
+    train = load_interactions_from([folder], action="parachute", pairs=[1, 2, 3])
+    test = load_interactions_from([folder], action="parachute", pairs=[4])
+    bundle = train_model(train, n_states=20)
+    trellis = bundle.generator("viterbi")
+    for take in test:
+        hand = take.joints.index("right_wrist")
+        b = bundle.generate(take.a.positions)
+        rows = trellis.indices_
+        assert np.sum(trellis.successor_[rows[:-1]] != rows[1:]) < 2 * take.frames / bundle.fps  # < 2 seams a second
+        bump = int(np.argmax(take.a.positions[:, hand, 1]))  # A's fist at its highest
+        a_height, b_height = take.a.positions[bump:, hand, 1], b[bump:, hand, 1]
+        assert np.corrcoef(a_height, b_height)[0, 1] > 0.85
+        last = len(a_height) // 5
+        a_drop = a_height.max() - a_height[-last:].mean()
+        assert b_height.max() - b_height[-last:].mean() > 0.8 * a_drop

@@ -41,6 +41,7 @@ import io
 import json
 import time
 import zipfile
+from collections import deque
 import zlib
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
@@ -89,19 +90,22 @@ class TrainingParameters:
     covariance_type: str = "full"
     n_iter: int = 50
     a_velocity: bool = True
+    velocity_frames: int = 1
     heading_smoothing_s: float = 1.0
     normalise_placement: bool = True
     normalise_stature: bool = False
-    n_candidates: int = 32
+    n_candidates: int = 64
+    n_carried: int = 8
     continuity_weight: float = 1.0
     velocity_weight: float = 1.0
-    timeline_weight: float = 3.0
+    timeline_weight: float = 10.0
     blend_frames: int = 8
 
     def trellis(self, method: str) -> TrellisGenerator:
         return TrellisGenerator(
             method=method,
             n_candidates=self.n_candidates,
+            n_carried=self.n_carried,
             continuity_weight=self.continuity_weight,
             velocity_weight=self.velocity_weight,
             timeline_weight=self.timeline_weight,
@@ -195,10 +199,12 @@ class ModelBundle:
         z = self.a_coefficients(a_local)
         if not self.parameters.a_velocity:
             return z
-        velocity = np.zeros_like(z)
-        velocity[1:] = np.diff(z, axis=0)
         lengths = np.asarray(lengths if lengths is not None else [len(z)], dtype=np.int64)
-        velocity[np.cumsum(lengths)[:-1]] = 0.0
+        t = np.arange(len(z))
+        take_start = np.repeat(np.cumsum(lengths) - lengths, lengths)
+        back = np.maximum(t - self.parameters.velocity_frames, take_start)
+        span = t - back
+        velocity = (z - z[back]) / np.maximum(span, 1)[:, None]
         return np.hstack([z, velocity])
 
     def reference_frame(self, a_motion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -350,7 +356,7 @@ class ModelBundle:
             raise InputError(path, f"model bundle version {version!r} is not supported: this software reads "
                                    f"version {VERSION} and older; retrain the model or upgrade")
         try:
-            parameters = TrainingParameters(**meta["parameters"])
+            parameters = TrainingParameters(**(_LEGACY_PARAMETERS | meta["parameters"]))
             joints = tuple(meta["joints"])
             bundle = cls(
                 action=str(meta["action"]), joints=joints, fps=float(meta["fps"]),
@@ -374,6 +380,9 @@ class ModelBundle:
 
 
 _OWN_META = {"format", "version", "action", "joints", "fps", "n_states", "components", "parameters"}
+#: Training parameters added after the first bundles were written, with the values that
+#: reproduce those bundles' generation (a file that lacks a field was made without it).
+_LEGACY_PARAMETERS = {"n_carried": 0, "velocity_frames": 1}
 
 
 class OnlineFriend:
@@ -401,7 +410,7 @@ class OnlineFriend:
     def reset(self) -> None:
         """Forget the stream; the next :meth:`push` is frame 0."""
         self._trellis.reset()
-        self._previous_z: np.ndarray | None = None
+        self._history: deque[np.ndarray] = deque(maxlen=self.bundle.parameters.velocity_frames)
         self._previous_raw: float | None = None
         self._unwrapped = 0.0
         self._smoothed = 0.0
@@ -416,7 +425,9 @@ class OnlineFriend:
         local, root, raw = features.to_body_frame(pose, bundle.joints)
         z = bundle.a_coefficients(local)[0]
         if bundle.parameters.a_velocity:
-            velocity = z - self._previous_z if self._previous_z is not None else np.zeros_like(z)
+            history = self._history  # the last velocity_frames coefficients, oldest first
+            velocity = (z - history[0]) / len(history) if history else np.zeros_like(z)
+            history.append(z)
             x = np.concatenate([z, velocity])
         else:
             x = z
@@ -426,7 +437,7 @@ class OnlineFriend:
         else:
             self._unwrapped += float(np.unwrap([self._previous_raw, raw])[1] - self._previous_raw)
             self._smoothed += self._alpha * (self._unwrapped - self._smoothed)
-        self._previous_z, self._previous_raw = z, raw
+        self._previous_raw = raw
         self._frames[self._t] = (root[0], self._smoothed)
         self._t += 1
         return self._place(self._trellis.push(x))
