@@ -4,7 +4,7 @@ world-frame accuracy on the demo's video before and after the depth/heading work
 ``cases`` — speed: the tracker (``pipeline.vision.apf.AnnealedParticleFilter``, the paper's 10
 layers × 256 particles) follows person A of a synthetic handshake (``synthesize("handshake")``,
 take 3), rendered to exact silhouettes by ``pipeline.vision.render.project_silhouette`` through
-the default camera at 320×240 and 640×480 (``margin=0``: exact masks), with a PCA (95 % energy)
+the default camera at 320×240 and 640×480, with a PCA (95 % energy)
 and a 20-state HMM trained on takes 0–2. Rendering and training are not timed.
 
 - ``fps``: frames tracked per second after the first frame (``time.perf_counter`` over the
@@ -28,7 +28,8 @@ noise, mp4), silhouettes by Horprasert learnt from the clip of the empty room
 (``pipeline.stages.fit_background``, as the pipeline does), the demo's model
 (``train_demo_model``), tracked with the defaults (``after``) and with the three changes of
 this work switched off (``before``: ``opening=0`` no silhouette opening, ``margin=0`` no
-silhouette margin, ``mode_separation=2π`` no heading contests), the two runs alternating
+silhouette margin, ``mode_separation=2π`` no heading contests, ``walk_prior=0`` no
+walking-direction prior), the two runs alternating
 ``REPEATS`` times in the same process. Per run: ``fps`` / ``cpu_fps`` (the faster repeat),
 ``world_mpjpe_mm``, ``body_frame_mpjpe_mm`` (root and heading removed),
 ``root_error_cm`` (floor position of the root), ``depth_error_cm`` (its signed component along
@@ -74,8 +75,8 @@ BASELINE_FRAMES = 2
 REPEATS = 2
 N_STATES = 20
 SEED = 0
-#: The tracker before this work: no silhouette opening, no margin, no heading contests.
-BEFORE = {"opening": 0, "margin": 0.0, "mode_separation": 2 * np.pi}
+#: The tracker before this work: no silhouette opening, no margin, no heading contests, no walking prior.
+BEFORE = {"opening": 0, "margin": 0.0, "mode_separation": 2 * np.pi, "walk_prior": 0.0}
 
 
 class PerParticleLikelihood:
@@ -105,7 +106,7 @@ def run_case(size, pca, hmm, truth, stature):
     camera = Camera.default(*size)
     silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
     tracker = AnnealedParticleFilter(pca, hmm, camera, stature, n_layers=N_LAYERS, n_particles=N_PARTICLES,
-                                     random_state=SEED, margin=0.0)
+                                     random_state=SEED)
     fps, cpu_fps, init_s = 0.0, 0.0, np.inf
     for _ in range(REPEATS):  # the same track each time (reset re-seeds); keep the fastest run
         tracker.reset()

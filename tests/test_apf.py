@@ -255,3 +255,7 @@ def test_diagonal_covariances_and_bad_models(models, camera):
         AnnealedParticleFilter(wrong_d, hmm, camera, STATURE)
     with pytest.raises(InputError, match="survival_rate"):
         AnnealedParticleFilter(pca, hmm, camera, STATURE, survival_rate=1.5)
+    with pytest.raises(InputError, match="walk_speeds"):
+        AnnealedParticleFilter(pca, hmm, camera, STATURE, walk_speeds=(1.0, 0.5))
+    with pytest.raises(InputError, match="contest_frames"):
+        AnnealedParticleFilter(pca, hmm, camera, STATURE, contest_frames=0)

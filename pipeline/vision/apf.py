@@ -216,7 +216,7 @@ class AnnealedParticleFilter:
         from ``margin_start``, within [0, ``max_margin``]. Background subtraction on
         compressed video leaves about 0.5–1.5 px; an exact mask 0.
     walk_prior, walk_speeds, fps : when the tracked root has moved faster than
-        ``walk_speeds[0]`` m/s over the last 10 frames (fully from ``walk_speeds[1]``), the
+        ``walk_speeds[0]`` m/s over the last 15 frames (fully from ``walk_speeds[1]``), the
         annealing cost gains ``walk_prior × sin²(heading − direction of travel)``: people
         face the way they walk (or walk straight back), which a silhouette seen from the
         front hardly shows. ``fps`` is the frame rate of the silhouettes.
@@ -237,9 +237,10 @@ class AnnealedParticleFilter:
                  init_layers: int | None = None, init_headings: int = 8, init_root_spread: float = 0.15,
                  init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
                  recover_after: int = 3, mode_separation: float = np.pi / 3, rival_ratio: float = 1.15,
-                 contest_frames: int = 8, working_width: int = 160, opening: int = 3, margin: float | None = None,
-                 margin_start: float = 0.5, margin_every: int = 3, margin_window: int = 15, max_margin: float = 3.0,
-                 walk_prior: float = 0.3, walk_speeds: tuple[float, float] = (0.5, 1.0), fps: float = 30.0, body: ConeBodyModel | None = None):
+                 contest_frames: int = 8, working_width: int = 160, opening: int = 3,
+                 margin: float | None = None, margin_start: float = 0.5, margin_every: int = 3,
+                 margin_window: int = 15, max_margin: float = 3.0, walk_prior: float = 0.3,
+                 walk_speeds: tuple[float, float] = (0.6, 0.9), fps: float = 30.0, body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
         if n_particles < 2:
@@ -349,7 +350,7 @@ class AnnealedParticleFilter:
         self._margin = self.margin_start if self.margin is None else self.margin
         self._offsets: deque[float] = deque(maxlen=self.margin_window)  # measured silhouette margins
         self._tracked_frames = 0
-        self._roots: deque[np.ndarray] = deque(maxlen=10)
+        self._roots: deque[np.ndarray] = deque(maxlen=15)
         self._walk_weight, self._walk_direction = 0.0, 0.0
         self.root = np.zeros((self.n_particles, 2))
         self.heading = np.zeros(self.n_particles)
@@ -659,7 +660,7 @@ class AnnealedParticleFilter:
             self._margin = float(np.clip(np.median(self._offsets), 0.0, self.max_margin))
 
     def _update_walk(self, result: TrackResult) -> None:
-        """Update the walking-direction prior from the last 10 estimated roots (see ``walk_prior``)."""
+        """Update the walking-direction prior from the last 15 estimated roots (see ``walk_prior``)."""
         self._roots.append(result.root)
         self._walk_weight = 0.0
         if len(self._roots) == self._roots.maxlen:
