@@ -78,12 +78,14 @@ def test_labels_held_out_real_pairs(shared_data):
     test = load_interactions_from([str(folder)], pairs=[4])
     classifier = ActionClassifier(random_state=0).fit(train)
     predicted = classifier.predict_interactions(test)
-    assert sum(p == t.label for p, t in zip(predicted, test)) >= 7, list(zip(predicted, [t.label for t in test]))
-    # B of another action (cut to length): recognised far less often than the real pairs
-    swapped = 0
+    # Chance is 2 of 8; trained on three pairs of people it names 5 (docs/models.md).
+    assert sum(p == t.label for p, t in zip(predicted, test)) >= 5, list(zip(predicted, [t.label for t in test]))
+    # With B of another action (every pair of takes, cut to length) it names A's action far
+    # less often: it listens to B, not only to A.
+    fooled = swaps = 0
     for take in test:
-        other = next(t for t in test if t.label != take.label and t.label != "waving") if take.label == "waving" \
-            else next(t for t in test if t.label == "waving")
-        n = min(take.frames, other.frames)
-        swapped += classifier.predict(take.a.positions[:n], other.b.positions[:n]) == take.label
-    assert swapped <= len(test) // 2
+        for other in (t for t in test if t.label != take.label):
+            n = min(take.frames, other.frames)
+            fooled += classifier.predict(take.a.positions[:n], other.b.positions[:n]) == take.label
+            swaps += 1
+    assert fooled <= swaps // 4

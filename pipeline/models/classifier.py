@@ -20,10 +20,17 @@ k-means start); a sequence gets the action whose model gives it the highest log-
 frame. The HMMs model how the pair's arms move together, so a B that does the wrong thing, or
 the right thing at the wrong time, lowers the score.
 
-Choices measured by cross-validation (leave one pair out on the 32 real hhi-butepage takes
-of 4 actions; leave one take out on 4 synthesised takes of each of 3 actions; see
-docs/models.md): whole-body poses without velocities named 11-18 of the 32 real takes; arm
-poses with velocities 26-28 of 32 and 11-12 of 12, with 4 states and 8 components chosen.
+Settings chosen by cross-validation on *training* data only — leave one pair out within
+hhi-butepage pairs 1-3 (24 takes, two pairs of people to train on each time) and leave one
+take out on the 12 synthesised takes of seed 0; never the test pair 4 or the test seeds — by
+``J = accuracy with the real partner - rate of naming A's action with the B of another
+action``, averaged over the two sets and over three k-means seeds: the classifier must name
+the action with the real partner and refuse it when the partner does something else. Arm
+poses with velocities (mean accuracy 0.71 over the settings below on pairs 1-3) beat arm poses
+without velocities (0.45) and equal all joints (0.70) with a third of the features. Among
+2-8 states, 4-16 components, full or diagonal covariances, J picked 8 states, diagonal, 8
+components (J 0.56 in a range of 0.16-0.56; the top ten lie within 0.08, about what one
+setting varies from seed to seed, so the ranking near the top is loose; see docs/models.md).
 """
 
 from __future__ import annotations
@@ -57,7 +64,7 @@ class ActionClassifier:
     models_ : ``{label: GaussianHMM}``.
     """
 
-    def __init__(self, n_states: int = 4, covariance_type: str = "full", max_components: int = 8,
+    def __init__(self, n_states: int = 8, covariance_type: str = "diag", max_components: int = 8,
                  n_iter: int = 30, random_state=0):
         self.n_states = n_states
         self.covariance_type = covariance_type
