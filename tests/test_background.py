@@ -430,3 +430,60 @@ def test_estimate_background_input_errors():
         estimate_background(np.zeros((1, 8, 8, 3), np.uint8))
     with pytest.raises(InputError, match="uint8"):
         estimate_background(np.zeros((3, 8, 8, 3), np.float32))
+
+
+def test_weak_spurs_beside_the_outline_are_removed(scene):
+    training, _ = scene
+    model = HorprasertSubtractor(remove_spurs=True).fit(training)
+    tau = model.tau_cd_
+    alpha = np.ones((HEIGHT, WIDTH), np.float32)
+    cd_hat = np.zeros((HEIGHT, WIDTH), np.float32)
+    cd_hat[30:60, 40:80] = 10 * tau  # the person: strong evidence
+    cd_hat[45, 80] = 1.2 * tau  # noise just over the threshold, sticking out of the right edge
+    cd_hat[59, 60] = 1.2 * tau  # a weak pixel on the bottom edge itself: 5 of 8 neighbours foreground
+    cd_hat[29, 50] = 2.0 * tau  # a strong pixel sticking out: not a weak detection
+    cd_hat[40, 39] = 1.2 * tau  # weak by ĈD, but much darker than a shadow: foreground by α
+    alpha[40, 39] = 0.2
+    kept = model._supported_foreground(alpha, cd_hat, 1.0)
+    assert not kept[45, 80]
+    assert kept[59, 60] and kept[29, 50] and kept[40, 39] and kept[30:60, 40:80].all()
+    plain = HorprasertSubtractor().fit(training)._supported_foreground(alpha, cd_hat, 1.0)
+    assert plain[45, 80] and np.count_nonzero(plain & ~kept) == 1
+    # The noise scale k widens "weak" with the threshold.
+    cd_hat[45, 80] = 2.0 * tau
+    assert model._supported_foreground(alpha, cd_hat, 1.0)[45, 80]
+    assert not model._supported_foreground(alpha, cd_hat, 1.8)[45, 80]  # 1.8 τ < ĈD < 1.8 sqrt(2) τ
+
+
+def test_holes_that_look_like_background_noise_stay_open(scene):
+    training, _ = scene
+    model = HorprasertSubtractor(test_holes=True).fit(training)
+    rng = np.random.default_rng(3)
+    mask = np.zeros((HEIGHT, WIDTH), bool)
+    for x in (10, 50, 90):  # three rings, each around a 10x10 hole
+        mask[20:44, x:x + 24] = True
+        mask[27:37, x + 7:x + 17] = False
+    # Background noise as modelled: ĈD² exponential with unit mean (the spreads' RMS), below τ.
+    cd_hat = np.minimum(np.sqrt(rng.exponential(1.0, (HEIGHT, WIDTH))), model.tau_cd_).astype(np.float32)
+    cd_hat[27:37, 57:67] = 0.02  # far quieter than the background ever was: a still, camouflaged surface
+    cd_hat[27:37, 97:107] = 0.8 * model.tau_cd_  # weak everywhere, but too strong for noise together
+    judge = model._background_holes(cd_hat, 1.0)
+    cleaned = MaskCleanup()(mask, judge)
+    assert not cleaned[27:37, 17:27].any()
+    assert cleaned[27:37, 57:67].all() and cleaned[27:37, 97:107].all()
+    assert MaskCleanup()(mask)[27:37, 17:27].all()  # without a judge every hole is filled
+    # With the frame twice as noisy (k = 2), the strong hole's ĈD/k is noise-like again.
+    louder = cd_hat.copy()
+    louder[27:37, 97:107] = np.sqrt(rng.exponential(4.0, (10, 10)))
+    assert not MaskCleanup()(mask, model._background_holes(louder, 2.0))[27:37, 97:107].any()
+
+
+def test_spur_and_hole_tests_keep_the_object(scene):
+    training, tests = scene
+    plain = HorprasertSubtractor(test_holes=False, remove_spurs=False).fit(training)
+    tested = HorprasertSubtractor(test_holes=True, remove_spurs=True).fit(training)
+    for frame, obj, shadow in tests:
+        mask = tested.apply(frame)
+        assert mask_scores(mask, obj)["f1"] >= mask_scores(plain.apply(frame), obj)["f1"] - 0.005
+        assert mask_scores(mask, obj)["recall"] > 0.99
+        assert np.count_nonzero(mask & shadow) <= 0.01 * np.count_nonzero(shadow)

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import inspect
 from abc import ABC, abstractmethod
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -80,6 +80,10 @@ CLIPPED_LEVEL = 250.0
 #: vary at all (below :data:`NO_VARIATION`).
 RAYLEIGH_MEDIAN = float(np.sqrt(np.log(2.0)))
 NO_VARIATION = 1e-3
+#: ``sqrt(2)``: a weak detection (see ``HorprasertSubtractor(remove_spurs=True)``) is one
+#: whose ``ĈD`` lies below this multiple of ``τ_CD`` — the threshold at the square of the
+#: per-pixel false-alarm rate when ``ĈD`` has a Rayleigh tail.
+SPUR_FACTOR = float(np.sqrt(2.0))
 
 
 # --- input checks ---------------------------------------------------------------------------
@@ -272,8 +276,14 @@ class MaskCleanup:
         if self.max_hole_area is not None and self.max_hole_area < 0:
             raise InputError("max_hole_area", f"expected a non-negative number of pixels or None, got {self.max_hole_area}")
 
-    def __call__(self, mask: np.ndarray) -> np.ndarray:
-        """``(H, W)`` bool → cleaned ``(H, W)`` bool."""
+    def __call__(self, mask: np.ndarray, background_holes: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+                 ) -> np.ndarray:
+        """``(H, W)`` bool → cleaned ``(H, W)`` bool.
+
+        ``background_holes``, if given, judges the holes step 4 would fill: called with the
+        ``(H, W)`` int32 hole labels (0 = not a hole, 1…n) and their ``(n,)`` pixel counts, it
+        returns ``(n,)`` bool, True for a hole that is background after all and stays open.
+        """
         image = mask.astype(np.uint8)
         if self.open_radius:
             image = cv2.morphologyEx(image, cv2.MORPH_OPEN, _disk(self.open_radius))
@@ -285,7 +295,7 @@ class MaskCleanup:
         if self.min_blob_area:
             image = self._remove_small_blobs(image)
         if self.max_hole_area != 0:
-            image = self._fill_holes(image)
+            image = self._fill_holes(image, background_holes)
         return image.astype(bool)
 
     def _remove_small_blobs(self, image: np.ndarray) -> np.ndarray:
@@ -296,17 +306,22 @@ class MaskCleanup:
             return image
         return np.take(keep, labels)
 
-    def _fill_holes(self, image: np.ndarray) -> np.ndarray:
+    def _fill_holes(self, image: np.ndarray, background_holes=None) -> np.ndarray:
         # Flood the background from a one-pixel frame around the image: what stays unflooded
         # is enclosed by the foreground (4-connected background, 8-connected foreground).
         flooded = cv2.copyMakeBorder(image, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
         cv2.floodFill(flooded, None, (0, 0), 1)
         holes = (flooded[1:-1, 1:-1] == 0).astype(np.uint8)
-        if self.max_hole_area is not None and holes.any():
+        if (self.max_hole_area is not None or background_holes is not None) and holes.any():
             _, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=4)
-            small = (stats[:, cv2.CC_STAT_AREA] <= self.max_hole_area).astype(np.uint8)
-            small[0] = 0
-            holes = np.take(small, labels)
+            area = stats[:, cv2.CC_STAT_AREA]
+            fill = np.ones(len(area), bool)
+            fill[0] = False
+            if self.max_hole_area is not None:
+                fill &= area <= self.max_hole_area
+            if background_holes is not None:
+                fill[1:] &= ~np.asarray(background_holes(labels, area[1:]), bool)
+            holes = np.take(fill.astype(np.uint8), labels)
         return image | holes
 
 
@@ -426,6 +441,13 @@ class HorprasertSubtractor(BackgroundSubtractor):
         changed does not turn every later 1-level change into a huge normalised distortion.
     compensate_exposure : undo each frame's exposure map (see above).
     adapt_noise : scale the thresholds by each frame's noise level ``k`` (see above).
+    test_holes : fill a hole of the mask only when its pixels together are not background
+        noise by the model (two-sided Gamma test of their summed ``ĈD²`` at rate ``r``); off,
+        the clean-up fills every hole. Only :meth:`apply` uses it.
+    remove_spurs : drop weak detections (``τ_CD k < ĈD ≤ sqrt(2) τ_CD k``, foreground by
+        ``ĈD`` only) with fewer than 4 of 8 foreground neighbours — background noise that
+        touches the person's outline (:meth:`raw_mask` and :meth:`apply`; :meth:`classify`
+        stays per pixel).
     cleanup : see :class:`BackgroundSubtractor`.
 
     Attributes (after :meth:`fit`)
@@ -453,6 +475,8 @@ class HorprasertSubtractor(BackgroundSubtractor):
         min_rms: tuple[float, float] = (0.01, 1.0),
         compensate_exposure: bool = True,
         adapt_noise: bool = True,
+        test_holes: bool = False,
+        remove_spurs: bool = False,
         cleanup: MaskCleanup = MaskCleanup(),
     ):
         super().__init__(cleanup)
@@ -470,6 +494,8 @@ class HorprasertSubtractor(BackgroundSubtractor):
         self.min_rms = tuple(min_rms)
         self.compensate_exposure = bool(compensate_exposure)
         self.adapt_noise = bool(adapt_noise)
+        self.test_holes = bool(test_holes)
+        self.remove_spurs = bool(remove_spurs)
 
     # --- learning
 
@@ -641,8 +667,63 @@ class HorprasertSubtractor(BackgroundSubtractor):
     def _foreground(self, alpha: np.ndarray, cd_hat: np.ndarray, scale: float) -> np.ndarray:
         return (cd_hat > self.tau_cd_ * scale) | (alpha < self.min_shadow_brightness)
 
+    def _supported_foreground(self, alpha: np.ndarray, cd_hat: np.ndarray, scale: float) -> np.ndarray:
+        """The per-pixel foreground, without its weak spurs when ``remove_spurs`` is on.
+
+        A pixel is a *weak* detection when only ``ĈD`` makes it foreground and by less than
+        ``sqrt(2) τ_CD k``, the threshold at the square of the per-pixel false-alarm rate
+        ``1 − r`` (for the Rayleigh tail the thresholds assume, squaring the rate doubles
+        ``τ²``). Background noise crosses ``τ_CD`` at rate ``1 − r`` everywhere, and where it
+        does beside the person blob removal cannot take it away: it sticks out of the outline,
+        with fewer than half of its 8 neighbours foreground. A weak detection with such a
+        minority of foreground neighbours is dropped; one on a straight or concave stretch of
+        the outline, or inside, is kept.
+        """
+        foreground = self._foreground(alpha, cd_hat, scale)
+        if not self.remove_spurs:
+            return foreground
+        weak = foreground & (cd_hat <= np.float32(SPUR_FACTOR * self.tau_cd_ * scale)) & (alpha >= self.min_shadow_brightness)
+        if not weak.any():
+            return foreground
+        image = foreground.view(np.uint8)
+        neighbours = cv2.boxFilter(image, cv2.CV_16U, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        return foreground & ~(weak & (neighbours < 5))  # the box counts the pixel itself: < 4 of 8 neighbours
+
+    def _background_holes(self, cd_hat: np.ndarray, scale: float):
+        """The hole judge of :meth:`MaskCleanup.__call__` when ``test_holes`` is on: a hole is
+        background when its pixels' ``ĈD²`` together are what background noise gives.
+
+        The thresholds take the tail of ``ĈD`` as Rayleigh's: ``ĈD²`` exponential with the mean
+        ``θ = τ_CD² / −ln(1 − r)`` (so that one pixel exceeds ``τ_CD`` at the rate ``1 − r``), and
+        the sum over a hole of ``n`` pixels Gamma(``n``, ``θ``). A hole whose sum of
+        ``(ĈD / k)²`` lies between that distribution's ``1 − r`` and ``r`` quantiles is
+        background seen through a gap between the limbs and stays open. One with more is
+        foreground too weak pixel by pixel (a shirt of the background's colour); one with less
+        is quieter than the background ever was in training (a still shirt in front of a
+        flickering screen, Wallflower's camouflage): both are filled.
+        """
+        theta = self.tau_cd_**2 / -np.log1p(-self.detection_rate)
+        evidence = cd_hat * np.float32(1.0 / scale)
+        np.square(evidence, out=evidence)
+
+        def judge(labels: np.ndarray, area: np.ndarray) -> np.ndarray:
+            total = np.bincount(labels.ravel(), weights=evidence.ravel(), minlength=len(area) + 1)[1:]
+            n = area.astype(np.float64)
+            low = theta * special.gammaincinv(n, 1.0 - self.detection_rate)
+            high = theta * special.gammaincinv(n, self.detection_rate)
+            return (total >= low) & (total <= high)
+
+        return judge
+
     def _raw_mask(self, frame: np.ndarray) -> np.ndarray:
-        return self._foreground(*self._measure(frame))
+        return self._supported_foreground(*self._measure(frame))
+
+    def apply(self, frame: np.ndarray) -> np.ndarray:
+        """Foreground mask of one ``(H, W, 3)`` uint8 frame: ``(H, W)`` bool, cleaned (with
+        ``test_holes``, holes that are background by the model stay open)."""
+        alpha, cd_hat, scale = self._measure(self._checked(frame))
+        raw = self._supported_foreground(alpha, cd_hat, scale)
+        return self.cleanup(raw, self._background_holes(cd_hat, scale) if self.test_holes else None)
 
     def classify(self, frame: np.ndarray) -> np.ndarray:
         """Label every pixel of one ``(H, W, 3)`` uint8 frame: ``(H, W)`` uint8 of
