@@ -139,11 +139,13 @@ def test_synthesised_targets():
     """Handshake, push, pull: train seed 0, test seed 1000 (4 takes each, default length and states)."""
     train = _takes(seed=0, takes=4, frames=150)
     test = _takes(seed=1000, takes=4, frames=150)
-    methods = evaluate_generation(train, test, seed=0)["overall"]["methods"]
+    overall = evaluate_generation(train, test, seed=0)["overall"]
+    methods = overall["methods"]
     viterbi = methods["trellis_viterbi"]["mpjpe_mm"]
     assert viterbi < methods["nearest_neighbour"]["mpjpe_mm"]
     assert viterbi < methods["state_mean"]["mpjpe_mm"]
     assert methods["online_viterbi"]["mpjpe_mm"] <= 1.05 * viterbi  # lag 10: at most 5% worse
+    assert methods["trellis_viterbi"]["recognised"] >= overall["real"]["recognised"]
 
 
 @pytest.mark.slow
@@ -161,22 +163,26 @@ def test_real_pairs_targets(shared_data):
     assert viterbi < methods["nearest_neighbour"]["mpjpe_mm"]
     assert viterbi < methods["state_mean"]["mpjpe_mm"]
     assert methods["online_viterbi"]["mpjpe_mm"] <= 1.05 * viterbi  # lag 10: at most 5% worse
+    assert methods["trellis_viterbi"]["recognised"] >= result["overall"]["real"]["recognised"]
     assert result["actions"]["waving"]["methods"]["trellis_viterbi"]["contact_error_mm"] is None
 
 
 @pytest.mark.slow
 @pytest.mark.needs_shared_data
-def test_real_friend_follows_the_fist_down_after_the_bump(shared_data):
-    """hhi-butepage parachute, pairs 1-3 → pair 4: after the fist bump both hands come down
-    together. The trellis once replayed a few training frames over and over (about five seams
-    a second), holding B's fist up while A's came down 55-60 cm; its path now follows takes."""
+def test_carried_successors_let_the_real_friend_follow_the_fist_down(shared_data):
+    """hhi-butepage parachute, pairs 1-3 → pair 4: after the fist bump both fists come down
+    together. With the nearest candidates alone (32 of them, seam price 3: the earlier
+    defaults) the trellis replayed a few training frames over and over, about five seams a
+    second, holding B's fist up while A's came down 55-60 cm; with the successors of the
+    best paths carried into each column it follows takes down with A."""
     from pipeline.mocap.sources import load_interactions_from
-    from pipeline.models.bundle import train_model
+    from pipeline.models.bundle import TrainingParameters, train_model
 
     folder = str(shared_data / "hhi-butepage")
     train = load_interactions_from([folder], action="parachute", pairs=[1, 2, 3])
     test = load_interactions_from([folder], action="parachute", pairs=[4])
-    bundle = train_model(train, n_states=20)
+    carried = TrainingParameters(n_candidates=64, n_carried=8, timeline_weight=10.0, velocity_frames=1)
+    bundle = train_model(train, n_states=20, parameters=carried)
     trellis = bundle.generator("viterbi")
     for take in test:
         hand = take.joints.index("right_wrist")

@@ -74,16 +74,24 @@ class TrainingParameters:
     energy : eigen-energy kept by both PCAs.
     covariance_type : ``"full"`` or ``"diag"`` Gaussians of the HMMs.
     n_iter : Baum–Welch iterations of the HMMs.
-    a_velocity : add the frame-to-frame change of A's PCA coefficients to the trellis's A
+    a_velocity : add the change of A's PCA coefficients per frame to the trellis's A
         features (D4), so that reaching out and withdrawing through the same pose differ.
+    velocity_frames : that change measured over the last ``velocity_frames`` frames (a
+        causal difference divided by the frames spanned; fewer at the start of a take).
     heading_smoothing_s : time constant (seconds) of the causal low-pass filter on A's heading
         that defines the frame B is expressed and placed in (0: A's raw per-frame heading).
     normalise_placement : replace each training take's mean standing offset of B (in A's
         frame) by the action's mean, keeping the motion about it.
     normalise_stature : scale each training take's B about its feet to the action's mean
         stature of B (joint sets with head and ankles only; others are left as they are).
-    n_candidates, continuity_weight, velocity_weight, timeline_weight, blend_frames : the
-        trellis's (see :class:`pipeline.models.trellis.TrellisGenerator`).
+    n_candidates, n_carried, continuity_weight, velocity_weight, timeline_weight,
+        blend_frames : the trellis's (see :class:`pipeline.models.trellis.TrellisGenerator`).
+
+    The trellis defaults (64 nearest candidates plus the successors of the 8 best paths, a
+    seam priced at 10 ordinary frame steps, A's velocity over 1 frame) were selected by
+    leave-one-pair-out over hhi-butepage pairs 1-3 among 72 settings (docs/models.md): the
+    best dozen lie within 3.5 mm of each other there, and this one, 0.3 mm from the best,
+    makes about one seam a second where most of the others make 2-6.
     """
 
     energy: float = 0.95
