@@ -183,6 +183,29 @@ def test_root_depth_and_heading_on_inflated_silhouettes(models, camera):
     assert tracker.current_margin == pytest.approx(1.0, abs=0.3)  # the margin it estimated
 
 
+def test_estimates_the_size_of_a_person_taller_than_the_model(models, camera):
+    # A model trained on one person watching another: the silhouettes are of a body 8 % taller
+    # than the model's poses and cones.
+    pca, hmm = models
+    size = 1.08
+    truth = features.from_body_frame(size * walk_in_place(24, phase=0.9), np.array([0.2, 0.1]), 0.5)
+    silhouettes = [project_silhouette(p, camera, size * STATURE) for p in truth]
+    settings = dict(margin=0.0, n_layers=6, n_particles=128, random_state=4)
+    estimated = AnnealedParticleFilter(pca, hmm, camera, STATURE, scale=None, **settings)
+    results = estimated.track(silhouettes)
+    assert estimated.current_scale == pytest.approx(size, abs=0.03)
+    poses = np.array([r.pose for r in results])
+    assert skeleton.height(poses[12:]) == pytest.approx(size * STATURE, rel=0.03)
+    assert estimated.body.stature == pytest.approx(estimated.current_scale * STATURE)
+    fixed = AnnealedParticleFilter(pca, hmm, camera, STATURE, **settings)  # default: the model's size
+    fixed.track(silhouettes)
+    assert fixed.current_scale == 1.0 and fixed.body.stature == STATURE
+    with pytest.raises(InputError, match="scale"):
+        AnnealedParticleFilter(pca, hmm, camera, STATURE, scale=-1.0)
+    with pytest.raises(InputError, match="scale_range"):
+        AnnealedParticleFilter(pca, hmm, camera, STATURE, scale_range=(1.1, 1.3))
+
+
 def test_a_small_filter_tracks_too(models, camera):
     pca, hmm = models
     truth, silhouettes = render(walk_in_place(15, phase=0.4), (-0.4, 0.3), 0.9, camera)

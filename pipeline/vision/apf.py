@@ -66,6 +66,7 @@ from .. import skeleton
 from ..errors import InputError
 from ..models import features
 from .body_model import ConeBodyModel, Likelihood, Observation, outline_offset
+from .body_model import _open as _open_silhouette
 from .camera import Camera
 
 
@@ -158,13 +159,29 @@ def stature_from_silhouette(silhouette: np.ndarray, camera: Camera) -> float:
     obs = Observation.from_silhouette(silhouette, camera)
     if obs.empty:
         return float("nan")
-    foot = camera.back_project_floor(obs.bottom_centre)
-    top = obs.bbox[1] - 0.5  # the top edge of the topmost pixel row
+    return height_above_floor(camera, obs.bottom_centre, obs.bbox[1] - 0.5)
+
+
+def height_above_floor(camera: Camera, bottom: np.ndarray, top: float) -> float:
+    """Height in metres, above the floor point seen at pixel ``bottom`` ``(2,)``, of the point
+    straight above it that projects to image row ``top`` (continuous pixels)."""
+    foot = camera.back_project_floor(np.asarray(bottom, float))
     # v(h) = fy (a + b h) / (c + d h) + cy for the point foot + (0, h, 0): solve v(h) = top.
     a, c = camera.to_camera(foot)[1:]
     b, d = camera.rotation[1:, 1]
     dv = top - camera.cy
     return float((camera.fy * a - dv * c) / (dv * d - camera.fy * b))
+
+
+def _silhouette_stature(mask: np.ndarray, camera: Camera, margin: float = 0.0) -> float:
+    """:func:`stature_from_silhouette` of a silhouette ``(H, W)`` bool without its ``margin``
+    (pixels it reaches beyond the body at the top and bottom); NaN when empty."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return float("nan")
+    lowest = np.flatnonzero(mask[rows[-1]])
+    bottom = np.array([np.median(lowest), rows[-1] - margin])
+    return height_above_floor(camera, bottom, rows[0] - 0.5 + margin)
 
 
 class AnnealedParticleFilter:
@@ -215,6 +232,14 @@ class AnnealedParticleFilter:
         ``margin_window`` trusted estimates, measured every ``margin_every`` frames, starting
         from ``margin_start``, within [0, ``max_margin``]. Background subtraction on
         compressed video leaves about 0.5–1.5 px; an exact mask 0.
+    scale : the person's size against the model's poses and ``stature`` (the pose, cones and
+        stature are all multiplied by it; default 1: the model's size); None estimates it from the track
+        like the margin: every ``margin_every`` frames with a trusted estimate, the height of
+        the silhouette (without its margin) above the floor point under it, over the same
+        height of the estimated pose drawn as the cone body, times the scale in use; the
+        median of the last ``margin_window`` measurements, within ``scale_range``. A model
+        trained on one person and a camera watching another sees a taller or shorter body,
+        which otherwise looks nearer or farther and fits worse.
     walk_prior, walk_speeds, fps : when the tracked root has moved faster than
         ``walk_speeds[0]`` m/s over the last 15 frames (fully from ``walk_speeds[1]``), the
         annealing cost gains ``walk_prior × sin²(heading − direction of travel)``: people
@@ -239,7 +264,8 @@ class AnnealedParticleFilter:
                  recover_after: int = 3, mode_separation: float = np.pi / 3, rival_ratio: float = 1.15,
                  contest_frames: int = 8, working_width: int = 160, opening: int = 3,
                  margin: float | None = None, margin_start: float = 0.5, margin_every: int = 3,
-                 margin_window: int = 15, max_margin: float = 3.0, walk_prior: float = 0.3,
+                 margin_window: int = 15, max_margin: float = 3.0, scale: float | None = 1.0,
+                 scale_range: tuple[float, float] = (0.85, 1.2), walk_prior: float = 0.3,
                  walk_speeds: tuple[float, float] = (0.6, 0.9), fps: float = 30.0, body: ConeBodyModel | None = None):
         if n_layers < 1:
             raise InputError("n_layers", f"must be at least 1, got {n_layers}")
@@ -284,7 +310,14 @@ class AnnealedParticleFilter:
         if not fps > 0:
             raise InputError("fps", f"must be a positive frame rate, got {fps}")
         self.walk_prior, self.walk_speeds, self.fps = float(walk_prior), tuple(map(float, walk_speeds)), float(fps)
-        self.body = body if body is not None else ConeBodyModel(self.stature)
+        if scale is not None and not scale > 0:
+            raise InputError("scale", f"must be a positive factor, got {scale!r}")
+        if len(scale_range) != 2 or not 0 < scale_range[0] <= 1.0 <= scale_range[1]:
+            raise InputError("scale_range", f"expected (low, high) with 0 < low <= 1 <= high, got {scale_range!r}")
+        self.scale = None if scale is None else float(scale)
+        self.scale_range = tuple(map(float, scale_range))
+        self._base_body = body if body is not None else ConeBodyModel(self.stature)
+        self.body = self._base_body
         self.likelihood = Likelihood(self.body)
         self._check_models()
         self.reset()
@@ -348,6 +381,8 @@ class AnnealedParticleFilter:
         self._handicaps = [1.0, 1.0]  # factors on those sums when they are compared
         self._contest_left = 0  # frames left in the contest
         self._margin = self.margin_start if self.margin is None else self.margin
+        self._sizes: deque[float] = deque(maxlen=self.margin_window)  # measured scales
+        self._set_scale(1.0 if self.scale is None else self.scale)
         self._offsets: deque[float] = deque(maxlen=self.margin_window)  # measured silhouette margins
         self._tracked_frames = 0
         self._roots: deque[np.ndarray] = deque(maxlen=15)
@@ -388,9 +423,17 @@ class AnnealedParticleFilter:
         self._costs.append(self._cost)
         self._update_walk(result)
         self._tracked_frames += 1
-        if self.margin is None and self._tracked_frames % self.margin_every == 0:
-            self._measure_margin(silhouette, obs, result)
+        if self._tracked_frames % self.margin_every == 0:
+            if self.margin is None:
+                self._measure_margin(silhouette, obs, result)
+            if self.scale is None:
+                self._measure_scale(silhouette, result)
         return result
+
+    @property
+    def current_scale(self) -> float:
+        """The person's size against the model's in use (``scale``, or the running estimate)."""
+        return self._scale
 
     @property
     def current_margin(self) -> float:
@@ -403,7 +446,7 @@ class AnnealedParticleFilter:
 
     def poses(self, root: np.ndarray, heading: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
         """World poses ``(P, 14, 3)`` of particles: root ``(P, 2)``, heading ``(P,)``, coefficients ``(P, K)``."""
-        local = np.asarray(self.pca.inverse_transform(coefficients)).reshape(-1, skeleton.N_JOINTS, 3)
+        local = self._scale * np.asarray(self.pca.inverse_transform(coefficients)).reshape(-1, skeleton.N_JOINTS, 3)
         # features.from_body_frame written out for speed: rotate about +y, then shift.
         c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
         world = np.empty_like(local)
@@ -567,7 +610,7 @@ class AnnealedParticleFilter:
 
     def _plausible_height(self, foot: np.ndarray, pixel_height: float) -> bool:
         """Whether a silhouette ``pixel_height`` tall fits a person of ``stature`` standing at ``foot``."""
-        top = foot + np.array([0.0, self.stature, 0.0])
+        top = foot + np.array([0.0, self.body.stature, 0.0])
         uv, depth = self.camera.project(np.stack([foot, top]))
         if np.any(depth <= 0):
             return False
@@ -654,10 +697,41 @@ class AnnealedParticleFilter:
         """
         if result.confidence < self.recover_below or self._rival is not None:
             return
-        offset = outline_offset(silhouette, result.pose, self.camera, self.stature, self.opening, obs.bbox)
+        offset = outline_offset(silhouette, result.pose, self.camera, self.body.stature, self.opening, obs.bbox)
         if np.isfinite(offset):
             self._offsets.append(offset)
             self._margin = float(np.clip(np.median(self._offsets), 0.0, self.max_margin))
+
+    def _measure_scale(self, silhouette: np.ndarray, result: TrackResult) -> None:
+        """Update the scale estimate: the median of recent silhouette statures over the estimate's.
+
+        Each stature is measured from its own silhouette's bottom (the floor point under it)
+        to its top, so an error of the estimate along the line of sight does not enter; the
+        margin is taken off the observed silhouette. Only trusted frames count, as for the margin.
+        """
+        from .render import project_silhouette
+
+        if result.confidence < self.recover_below or self._rival is not None:
+            return
+        mask = np.ascontiguousarray(silhouette, dtype=bool)
+        if self.opening > 1:
+            mask = _open_silhouette(mask, self.opening)
+        seen = _silhouette_stature(mask, self.camera, self._margin)
+        drawn = _silhouette_stature(project_silhouette(result.pose, self.camera, self.body.stature), self.camera)
+        if np.isfinite(seen) and np.isfinite(drawn) and drawn > 0:
+            self._sizes.append(self._scale * seen / drawn)
+            self._set_scale(float(np.clip(np.median(self._sizes), *self.scale_range)))
+
+    def _set_scale(self, scale: float) -> None:
+        """Use ``scale``: the poses and the cones (radii ∝ stature) of a person ``scale`` × the model's size."""
+        self._scale = scale
+        base = self._base_body
+        if scale == 1.0:
+            body = base
+        else:
+            outline = tuple(skeleton.SEGMENTS[i].name for i in base.outline_index)
+            body = ConeBodyModel(base.stature * scale, base.n_along, base.n_across, outline, base.weights)
+        self.body = self.likelihood.body = body
 
     def _update_walk(self, result: TrackResult) -> None:
         """Update the walking-direction prior from the last 15 estimated roots (see ``walk_prior``)."""
