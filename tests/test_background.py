@@ -447,8 +447,13 @@ def test_weak_spurs_beside_the_outline_are_removed(scene):
     kept = model._supported_foreground(alpha, cd_hat, 1.0)
     assert not kept[45, 80]
     assert kept[59, 60] and kept[29, 50] and kept[40, 39] and kept[30:60, 40:80].all()
-    plain = HorprasertSubtractor().fit(training)._supported_foreground(alpha, cd_hat, 1.0)
+    plain = HorprasertSubtractor(remove_spurs=False).fit(training)._supported_foreground(alpha, cd_hat, 1.0)
     assert plain[45, 80] and np.count_nonzero(plain & ~kept) == 1
+    # Beside a shadow or highlight pixel (a change the mask does not count) the weak pixel is
+    # part of a patchy person and stays.
+    shaded = alpha.copy()
+    shaded[45, 81] = 0.6
+    assert model._supported_foreground(shaded, cd_hat, 1.0)[45, 80]
     # The noise scale k widens "weak" with the threshold.
     cd_hat[45, 80] = 2.0 * tau
     assert model._supported_foreground(alpha, cd_hat, 1.0)[45, 80]
@@ -467,7 +472,9 @@ def test_holes_that_look_like_background_noise_stay_open(scene):
     cd_hat = np.minimum(np.sqrt(rng.exponential(1.0, (HEIGHT, WIDTH))), model.tau_cd_).astype(np.float32)
     cd_hat[27:37, 57:67] = 0.02  # far quieter than the background ever was: a still, camouflaged surface
     cd_hat[27:37, 97:107] = 0.8 * model.tau_cd_  # weak everywhere, but too strong for noise together
-    judge = model._background_holes(cd_hat, 1.0)
+    # Brightness of background noise: α̂ Gaussian with unit RMS, α = 1 + α̂ a.
+    alpha = (1.0 + rng.standard_normal((HEIGHT, WIDTH)) * model.alpha_rms_).astype(np.float32)
+    judge = model._background_holes(alpha, cd_hat, 1.0)
     cleaned = MaskCleanup()(mask, judge)
     assert not cleaned[27:37, 17:27].any()
     assert cleaned[27:37, 57:67].all() and cleaned[27:37, 97:107].all()
@@ -475,7 +482,14 @@ def test_holes_that_look_like_background_noise_stay_open(scene):
     # With the frame twice as noisy (k = 2), the strong hole's ĈD/k is noise-like again.
     louder = cd_hat.copy()
     louder[27:37, 97:107] = np.sqrt(rng.exponential(4.0, (10, 10)))
-    assert not MaskCleanup()(mask, model._background_holes(louder, 2.0))[27:37, 97:107].any()
+    loud_alpha = alpha.copy()
+    loud_alpha[27:37, 97:107] = 1.0 + 2.0 * rng.standard_normal((10, 10)) * model.alpha_rms_[27:37, 97:107]
+    assert not MaskCleanup()(mask, model._background_holes(loud_alpha, louder, 2.0))[27:37, 97:107].any()
+    # A hole of background colour but all of it darker (a grey shirt before a white wall, or a
+    # shadow): its brightness is not noise, and it is filled.
+    darker = alpha.copy()
+    darker[27:37, 7:27] = 0.7
+    assert MaskCleanup()(mask, model._background_holes(darker, cd_hat, 1.0))[27:37, 17:27].all()
 
 
 def test_spur_and_hole_tests_keep_the_object(scene):

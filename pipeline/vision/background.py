@@ -442,12 +442,12 @@ class HorprasertSubtractor(BackgroundSubtractor):
     compensate_exposure : undo each frame's exposure map (see above).
     adapt_noise : scale the thresholds by each frame's noise level ``k`` (see above).
     test_holes : fill a hole of the mask only when its pixels together are not background
-        noise by the model (two-sided Gamma test of their summed ``ĈD²`` at rate ``r``); off,
-        the clean-up fills every hole. Only :meth:`apply` uses it.
+        noise by the model (two-sided Gamma tests of their summed ``ĈD²`` and ``α̂²`` at rate
+        ``r``); off (the default), the clean-up fills every hole. Only :meth:`apply` uses it.
     remove_spurs : drop weak detections (``τ_CD k < ĈD ≤ sqrt(2) τ_CD k``, foreground by
-        ``ĈD`` only) with fewer than 4 of 8 foreground neighbours — background noise that
-        touches the person's outline (:meth:`raw_mask` and :meth:`apply`; :meth:`classify`
-        stays per pixel).
+        ``ĈD`` only) with fewer than 4 of 8 foreground neighbours and no shadow or highlight
+        neighbour — background noise that touches the person's outline (:meth:`raw_mask` and
+        :meth:`apply`; :meth:`classify` stays per pixel). Off by default.
     cleanup : see :class:`BackgroundSubtractor`.
 
     Attributes (after :meth:`fit`)
@@ -675,9 +675,10 @@ class HorprasertSubtractor(BackgroundSubtractor):
         ``1 − r`` (for the Rayleigh tail the thresholds assume, squaring the rate doubles
         ``τ²``). Background noise crosses ``τ_CD`` at rate ``1 − r`` everywhere, and where it
         does beside the person blob removal cannot take it away: it sticks out of the outline,
-        with fewer than half of its 8 neighbours foreground. A weak detection with such a
-        minority of foreground neighbours is dropped; one on a straight or concave stretch of
-        the outline, or inside, is kept.
+        with fewer than half of its 8 neighbours foreground and the others background. A weak
+        detection with such a minority of foreground neighbours and no SHADOW or HIGHLIGHT
+        neighbour is dropped; one on a straight or concave stretch of the outline, inside, or
+        beside a brightness change (a patchy person in clothes of the wall's colour) is kept.
         """
         foreground = self._foreground(alpha, cd_hat, scale)
         if not self.remove_spurs:
@@ -685,11 +686,17 @@ class HorprasertSubtractor(BackgroundSubtractor):
         weak = foreground & (cd_hat <= np.float32(SPUR_FACTOR * self.tau_cd_ * scale)) & (alpha >= self.min_shadow_brightness)
         if not weak.any():
             return foreground
-        image = foreground.view(np.uint8)
-        neighbours = cv2.boxFilter(image, cv2.CV_16U, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
-        return foreground & ~(weak & (neighbours < 5))  # the box counts the pixel itself: < 4 of 8 neighbours
+        box = dict(ddepth=cv2.CV_16U, ksize=(3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        neighbours = cv2.boxFilter(foreground.view(np.uint8), **box)
+        # Shadow and highlight pixels are changes too (a shirt of the wall's colour, darker):
+        # a weak detection beside them is part of a patchy person, not noise at an outline.
+        alpha_hat = (alpha - 1.0) * self._inv_alpha_rms
+        changed = ~foreground & ((alpha_hat <= self.tau_alpha1_ * scale) | (alpha_hat >= self.tau_alpha2_ * scale))
+        changed_neighbours = cv2.boxFilter(changed.view(np.uint8), **box)
+        # The box counts the pixel itself: < 5 is fewer than 4 of the 8 neighbours.
+        return foreground & ~(weak & (neighbours < 5) & (changed_neighbours == 0))
 
-    def _background_holes(self, cd_hat: np.ndarray, scale: float):
+    def _background_holes(self, alpha: np.ndarray, cd_hat: np.ndarray, scale: float):
         """The hole judge of :meth:`MaskCleanup.__call__` when ``test_holes`` is on: a hole is
         background when its pixels' ``ĈD²`` together are what background noise gives.
 
@@ -697,21 +704,33 @@ class HorprasertSubtractor(BackgroundSubtractor):
         ``θ = τ_CD² / −ln(1 − r)`` (so that one pixel exceeds ``τ_CD`` at the rate ``1 − r``), and
         the sum over a hole of ``n`` pixels Gamma(``n``, ``θ``). A hole whose sum of
         ``(ĈD / k)²`` lies between that distribution's ``1 − r`` and ``r`` quantiles is
-        background seen through a gap between the limbs and stays open. One with more is
-        foreground too weak pixel by pixel (a shirt of the background's colour); one with less
-        is quieter than the background ever was in training (a still shirt in front of a
-        flickering screen, Wallflower's camouflage): both are filled.
+        background seen through a gap between the limbs and stays open, if its brightness is
+        noise-like too: ``(α̂ / k)²`` summed over the hole within the ``1 − r`` and ``r``
+        quantiles of ``φ χ²(n)``, ``φ`` scaling one pixel's ``χ²(1)`` to the band ``±τ_α``.
+        One with more is foreground too weak pixel by pixel (a shirt of the background's
+        colour, or darker: a grey shirt before a white wall — or a shadow, which this cannot
+        tell apart); one with less is quieter than the background ever was in training (a
+        still shirt in front of a flickering screen, Wallflower's camouflage): all are filled.
         """
-        theta = self.tau_cd_**2 / -np.log1p(-self.detection_rate)
+        r = self.detection_rate
+        theta = self.tau_cd_**2 / -np.log1p(-r)
         evidence = cd_hat * np.float32(1.0 / scale)
         np.square(evidence, out=evidence)
+        # α̂ of background noise: Gaussian, its square χ²(1) scaled so that one pixel leaves
+        # the band ±τ_α at the rate 1 − r; the sum over n pixels is Gamma(n / 2, 2 φ).
+        tau_alpha = max(-self.tau_alpha1_, self.tau_alpha2_)
+        phi = tau_alpha**2 / (2.0 * special.gammaincinv(0.5, r))
+        brightness = (alpha - 1.0) * self._inv_alpha_rms * np.float32(1.0 / scale)
+        np.square(brightness, out=brightness)
 
         def judge(labels: np.ndarray, area: np.ndarray) -> np.ndarray:
-            total = np.bincount(labels.ravel(), weights=evidence.ravel(), minlength=len(area) + 1)[1:]
             n = area.astype(np.float64)
-            low = theta * special.gammaincinv(n, 1.0 - self.detection_rate)
-            high = theta * special.gammaincinv(n, self.detection_rate)
-            return (total >= low) & (total <= high)
+            flat = labels.ravel()
+            chroma = np.bincount(flat, weights=evidence.ravel(), minlength=len(area) + 1)[1:]
+            bright = np.bincount(flat, weights=brightness.ravel(), minlength=len(area) + 1)[1:]
+            chroma_ok = (chroma >= theta * special.gammaincinv(n, 1 - r)) & (chroma <= theta * special.gammaincinv(n, r))
+            bright_ok = (bright >= 2 * phi * special.gammaincinv(n / 2, 1 - r)) & (bright <= 2 * phi * special.gammaincinv(n / 2, r))
+            return chroma_ok & bright_ok
 
         return judge
 
@@ -723,7 +742,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         ``test_holes``, holes that are background by the model stay open)."""
         alpha, cd_hat, scale = self._measure(self._checked(frame))
         raw = self._supported_foreground(alpha, cd_hat, scale)
-        return self.cleanup(raw, self._background_holes(cd_hat, scale) if self.test_holes else None)
+        return self.cleanup(raw, self._background_holes(alpha, cd_hat, scale) if self.test_holes else None)
 
     def classify(self, frame: np.ndarray) -> np.ndarray:
         """Label every pixel of one ``(H, W, 3)`` uint8 frame: ``(H, W)`` uint8 of
