@@ -447,7 +447,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
     remove_spurs : drop weak detections (``τ_CD k < ĈD ≤ sqrt(2) τ_CD k``, foreground by
         ``ĈD`` only) with fewer than 4 of 8 foreground neighbours and no shadow or highlight
         neighbour — background noise that touches the person's outline (:meth:`raw_mask` and
-        :meth:`apply`; :meth:`classify` stays per pixel). Off by default.
+        :meth:`apply`; :meth:`classify` stays per pixel). On by default.
     cleanup : see :class:`BackgroundSubtractor`.
 
     Attributes (after :meth:`fit`)
@@ -476,7 +476,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         compensate_exposure: bool = True,
         adapt_noise: bool = True,
         test_holes: bool = False,
-        remove_spurs: bool = False,
+        remove_spurs: bool = True,
         cleanup: MaskCleanup = MaskCleanup(),
     ):
         super().__init__(cleanup)
