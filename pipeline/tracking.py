@@ -199,6 +199,51 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     return result
 
 
+def smooth_track(tracked: TrackedSequence, half_window: int = 8) -> TrackedSequence:
+    """Offline smoothing of a track's floor position and heading (it uses later frames too).
+
+    Each tracked frame's body-frame pose is put back at a root ``(x, z)`` and heading fitted by
+    a straight line over the tracked frames within ``half_window`` frames either side (in the
+    same run of consecutive tracked frames), evaluated at that frame: a person's pelvis and
+    facing move smoothly, while the tracker's estimates of them, from one silhouette at a time,
+    jitter with the gait (seen from the front, the distance from the camera rests on where the
+    feet meet the floor). The body-frame poses, states and confidences are kept as they are.
+    Not for the streaming pipeline, which cannot wait ``half_window`` frames per pose.
+
+    Returns a new :class:`TrackedSequence` (``half_window`` 0: a copy).
+    """
+    from .models import features
+
+    if half_window < 0:
+        raise InputError("half_window", f"expected a number of frames >= 0, got {half_window}")
+    ok = tracked.tracked
+    poses, roots, headings = tracked.poses.copy(), tracked.roots.copy(), tracked.headings.copy()
+    if half_window > 0 and ok.any():
+        local, root, heading = features.to_body_frame(tracked.poses[ok])
+        run = np.cumsum(~ok)[ok]  # the run of consecutive tracked frames each one belongs to
+        frame = np.flatnonzero(ok)
+        values = np.column_stack([root, features.unwrap_heading(heading)])  # (N, 3)
+        # Local straight-line fit at every frame at once: a (N, 2h+1) window of neighbours.
+        offsets = np.arange(-half_window, half_window + 1)
+        index = np.clip(np.arange(len(frame))[:, None] + offsets, 0, len(frame) - 1)
+        tau = (frame[index] - frame[:, None]).astype(float)
+        inside = (run[index] == run[:, None]) & (np.abs(tau) <= half_window)
+        inside &= np.arange(len(frame))[:, None] + offsets == index  # no clipped duplicates
+        w = inside.astype(float)
+        s0, s1, s2 = w.sum(1), (w * tau).sum(1), (w * tau * tau).sum(1)
+        sy = np.einsum("nw,nwc->nc", w, values[index])
+        sty = np.einsum("nw,nwc->nc", w * tau, values[index])
+        det = s0 * s2 - s1 * s1
+        line = det > 1e-9
+        fitted = np.where(line[:, None], (s2[:, None] * sy - s1[:, None] * sty) / np.where(line, det, 1.0)[:, None],
+                          sy / s0[:, None])
+        poses[ok] = features.from_body_frame(local, fitted[:, :2], fitted[:, 2])
+        roots[ok] = fitted[:, :2]
+        headings[ok] = np.angle(np.exp(1j * fitted[:, 2]))
+    return TrackedSequence(poses, roots, headings, tracked.states.copy(), tracked.confidences.copy(),
+                           tracked.fps, tracked.camera, tracked.seconds)
+
+
 def _tracker(bundle, camera: Camera, options):
     """The pipeline's tracker (:func:`pipeline.stages.make_tracker`), in this process: frames
     are tracked one after another here, so a child process would only add its messaging."""
@@ -324,7 +369,8 @@ def tracking_errors(tracked: np.ndarray, truth: np.ndarray) -> dict:
 
 
 def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240), layers: int = 10,
-                      particles: int = 256, seed: int = 0, skip_s: float = 1.0) -> dict:
+                      particles: int = 256, seed: int = 0, skip_s: float = 1.0, scale: float | None = 1.0,
+                      smooth_frames: int = 0) -> dict:
     """Render ``motion``, subtract the background, track it with ``bundle``'s dynamics, measure.
 
     Parameters
@@ -337,24 +383,44 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
     seed : seeds the rendering (room, sensor noise) and the tracker.
     skip_s : ``mpjpe_mm_after_init`` leaves out this many seconds at the start (the tracker's
         initialisation from one silhouette).
+    scale : the tracker's ``scale`` (:class:`~pipeline.vision.apf.AnnealedParticleFilter`):
+        1 (the pipeline's default) tracks the model's size, None estimates the person's.
+    smooth_frames : 0 (the default) measures the tracker's own, online output; more smooths
+        its root and heading offline over that many frames either side
+        (:func:`smooth_track`) and measures that.
 
     Returns a JSON-ready dict: ``frames``, ``mpjpe_mm``, ``root_error_mm``, ``pck_150mm``,
     ``fps`` (tracker frames per second, the tracker alone), ``layers``, ``particles``, and
     ``mpjpe_mm_after_init``, ``tracked_frames``, ``mean_confidence``, ``silhouette_f1`` (the
     background subtraction against the true masks), ``size``, ``stature`` (rendered, metres)
-    and ``model_stature`` (the tracker's, metres).
+    and ``model_stature`` (the tracker's, metres), ``mode`` (``"online"``, or
+    ``"offline-smoothed"`` with ``smooth_frames`` and the unsmoothed ``mpjpe_mm_online``),
+    ``scale`` (the tracker's person size at the end: 1 unless estimated).
     """
     from .stages import PipelineOptions, check_bundle
     from .vision.background import make_subtractor, mask_scores
 
     check_bundle(bundle)
+    if scale is not None and not scale > 0:
+        raise InputError("scale", f"expected a positive factor or None (estimate it), got {scale!r}")
+    if smooth_frames < 0:
+        raise InputError("smooth_frames", f"expected a number of frames >= 0, got {smooth_frames}")
     if abs(motion.fps - bundle.fps) > 1e-6:
         raise InputError(motion.name or "motion", f"is at {motion.fps} fps but the model runs at {bundle.fps} fps")
     take = render_for_tracking(motion, size, seed)
     subtractor = make_subtractor("horprasert").fit(take.background_frames)
     silhouettes = [subtractor.apply(f) for f in take.frames]
     tracker = _tracker(bundle, take.camera, PipelineOptions(layers=layers, particles=particles, seed=seed))
+    if scale != tracker.scale:
+        tracker.scale = scale
+        tracker.reset()
     result = track_silhouettes(tracker, silhouettes, motion.fps)
+    extra = {"mode": "online"}
+    if smooth_frames:
+        online = tracking_errors(result.poses, take.poses)
+        result = smooth_track(result, smooth_frames)
+        extra = {"mode": "offline-smoothed", "smooth_frames": int(smooth_frames),
+                 "mpjpe_mm_online": _round(online["mpjpe_mm"], 1)}
     errors = tracking_errors(result.poses, take.poses)
     skip = min(int(round(skip_s * motion.fps)), max(0, result.frames - 1))
     after = tracking_errors(result.poses[skip:], take.poses[skip:])
@@ -375,6 +441,8 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
         "size": f"{size[0]}x{size[1]}",
         "stature": round(skeleton.height(take.poses), 3),
         "model_stature": round(float(tracker.stature), 3),
+        "scale": round(float(tracker.current_scale), 3),
+        **extra,
     }
 
 

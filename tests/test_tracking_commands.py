@@ -15,8 +15,10 @@ from pipeline.mocap.native import save_interactions
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import train_model
 from pipeline.motion import Interaction, Motion
-from pipeline.tracking import (TrackedSequence, choose_motion, render_for_tracking, tracking_errors,
-                               tracking_sheet)
+from pipeline.models import features
+from pipeline.models.bundle import ModelBundle
+from pipeline.tracking import (TrackedSequence, choose_motion, evaluate_tracking, render_for_tracking, smooth_track,
+                               tracking_errors, tracking_sheet)
 from pipeline.vision.calibrate import camera_from
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import render_frames
@@ -132,6 +134,49 @@ def test_tracking_errors_measure_what_they_say():
     assert errors["mpjpe_mm"] == pytest.approx((100 + 100 + np.hypot(500, 100)) / 3)
     assert errors["pck_150mm"] == pytest.approx(2 / 3)
     assert np.isnan(tracking_errors(np.full_like(truth, np.nan), truth)["mpjpe_mm"])
+
+
+def test_smoothing_straightens_a_jittered_walk_and_keeps_the_poses():
+    n = 40
+    t = np.arange(n)
+    true_root = np.stack([0.03 * t - 0.6, 0.01 * t], axis=1)  # walking at 0.9 m/s along x
+    jitter = np.where(t % 2 == 0, 0.08, -0.08)[:, None] * [0.0, 1.0]  # 8 cm along z, every other frame
+    local = np.repeat(skeleton.rest_pose(1.7)[None], n, axis=0)
+    local[:, skeleton.INDEX["left_wrist"], 0] += 0.01 * t  # a body-frame motion that must survive
+    heading = 0.2 + 0.15 * np.where(t % 3 == 0, 1.0, -0.5)
+    poses = features.from_body_frame(local, true_root + jitter, heading)
+    poses[20:23] = np.nan  # nobody tracked there: two runs, smoothed apart
+    tracked = TrackedSequence(poses, (true_root + jitter), heading, np.zeros(n, np.int64), np.ones(n), 30.0,
+                              Camera.default(320, 240))
+    smooth = smooth_track(tracked, 5)
+    ok = tracked.tracked
+    assert np.isnan(smooth.poses[20:23]).all() and smooth.tracked.sum() == ok.sum()
+    before = np.linalg.norm(features.root_position(poses[ok]) - true_root[ok], axis=1)
+    after = np.linalg.norm(smooth.roots[ok] - true_root[ok], axis=1)
+    assert after.mean() < 0.25 * before.mean()  # a straight line through the jitter
+    turn = np.abs(np.angle(np.exp(1j * (smooth.headings[ok] - 0.2))))
+    assert turn.mean() < 0.25 * np.abs(heading[ok] - 0.2).mean() and turn.max() < 0.075  # worst at a run's ends
+    np.testing.assert_allclose(features.to_body_frame(smooth.poses[ok])[0], local[ok], atol=1e-9)
+    np.testing.assert_array_equal(smooth_track(tracked, 0).poses, tracked.poses)
+    with pytest.raises(InputError, match="half_window"):
+        smooth_track(tracked, -1)
+
+
+def test_evaluate_tracking_modes(model_file, clip):
+    _, take = clip
+    bundle = ModelBundle.load(model_file)
+    motion = Motion(take.poses, skeleton.JOINTS, take.fps, "short")
+    fast = dict(layers=2, particles=32)
+    online = evaluate_tracking(bundle, motion, **fast)
+    assert online["mode"] == "online" and online["scale"] == 1.0
+    both = evaluate_tracking(bundle, motion, scale=None, smooth_frames=4, **fast)
+    assert both["mode"] == "offline-smoothed" and both["smooth_frames"] == 4
+    assert both["scale"] != 1.0 and 0.85 <= both["scale"] <= 1.2  # estimated
+    assert both["mpjpe_mm_online"] > 0 and both["mpjpe_mm"] > 0
+    with pytest.raises(InputError, match="scale"):
+        evaluate_tracking(bundle, motion, scale=0.0, **fast)
+    with pytest.raises(InputError, match="smooth_frames"):
+        evaluate_tracking(bundle, motion, smooth_frames=-2, **fast)
 
 
 def test_choose_motion_synthesises_held_out_takes():
