@@ -29,7 +29,8 @@ noise, mp4), silhouettes by Horprasert learnt from the clip of the empty room
 (``train_demo_model``), tracked with the defaults (``after``) and with the three changes of
 this work switched off (``before``: ``opening=0`` no silhouette opening, ``margin=0`` no
 silhouette margin, ``mode_separation=2π`` no heading contests, ``walk_prior=0`` no
-walking-direction prior), the two runs alternating
+walking-direction prior), and with the optional person-size estimate (``estimated_size``:
+``scale=None``, which draws the estimate every third frame), the three runs alternating
 ``REPEATS`` times in the same process. Per run: ``fps`` / ``cpu_fps`` (the faster repeat),
 ``world_mpjpe_mm``, ``body_frame_mpjpe_mm`` (root and heading removed),
 ``root_error_cm`` (floor position of the root), ``depth_error_cm`` (its signed component along
@@ -185,7 +186,7 @@ def run_demo() -> dict:
     stature = float(bundle.info["stature"]["mean"])
     runs = {}
     for _ in range(REPEATS):
-        for name, settings in (("before", BEFORE), ("after", {})):
+        for name, settings in (("before", BEFORE), ("after", {}), ("estimated_size", {"scale": None})):
             tracker = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, stature, n_layers=N_LAYERS,
                                              n_particles=N_PARTICLES, random_state=SEED, **settings)
             tracker.step(silhouettes[0])
