@@ -16,6 +16,8 @@ The shared harness of ``vfriend track``, ``vfriend eval tracking``, their tests 
   through the same sensor to learn the background from;
 - :func:`evaluate_tracking` renders, subtracts the background, tracks, and measures the
   tracked poses against the rendered truth (:mod:`pipeline.evaluate`).
+- :func:`smooth_track` re-fits a track's root and heading by local straight lines (offline,
+  or with a fixed lead of later frames), keeping its body-frame poses.
 
 Units: metres, world frame y up, floor y = 0; errors reported in millimetres say so.
 """
@@ -199,16 +201,18 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     return result
 
 
-def smooth_track(tracked: TrackedSequence, half_window: int = 8) -> TrackedSequence:
-    """Offline smoothing of a track's floor position and heading (it uses later frames too).
+def smooth_track(tracked: TrackedSequence, half_window: int = 12, lead: int | None = None) -> TrackedSequence:
+    """Smoothing of a track's floor position and heading that uses later frames too.
 
     Each tracked frame's body-frame pose is put back at a root ``(x, z)`` and heading fitted by
-    a straight line over the tracked frames within ``half_window`` frames either side (in the
-    same run of consecutive tracked frames), evaluated at that frame: a person's pelvis and
+    a straight line over the tracked frames from ``half_window`` frames before it to ``lead``
+    frames after it (None: ``half_window``; in the same run of consecutive tracked frames),
+    evaluated at that frame: a person's pelvis and
     facing move smoothly, while the tracker's estimates of them, from one silhouette at a time,
     jitter with the gait (seen from the front, the distance from the camera rests on where the
     feet meet the floor). The body-frame poses, states and confidences are kept as they are.
-    Not for the streaming pipeline, which cannot wait ``half_window`` frames per pose.
+    A frame's result depends on the frames up to ``lead`` after it, so a streaming pipeline
+    could only give it ``lead`` frames late (a fixed-lag smoother); the pipeline does not.
 
     Returns a new :class:`TrackedSequence` (``half_window`` 0: a copy).
     """
@@ -216,6 +220,9 @@ def smooth_track(tracked: TrackedSequence, half_window: int = 8) -> TrackedSeque
 
     if half_window < 0:
         raise InputError("half_window", f"expected a number of frames >= 0, got {half_window}")
+    lead = half_window if lead is None else int(lead)
+    if not 0 <= lead <= half_window:
+        raise InputError("lead", f"expected a number of frames from 0 to half_window ({half_window}), got {lead}")
     ok = tracked.tracked
     poses, roots, headings = tracked.poses.copy(), tracked.roots.copy(), tracked.headings.copy()
     if half_window > 0 and ok.any():
@@ -227,7 +234,7 @@ def smooth_track(tracked: TrackedSequence, half_window: int = 8) -> TrackedSeque
         offsets = np.arange(-half_window, half_window + 1)
         index = np.clip(np.arange(len(frame))[:, None] + offsets, 0, len(frame) - 1)
         tau = (frame[index] - frame[:, None]).astype(float)
-        inside = (run[index] == run[:, None]) & (np.abs(tau) <= half_window)
+        inside = (run[index] == run[:, None]) & (tau >= -half_window) & (tau <= lead)
         inside &= np.arange(len(frame))[:, None] + offsets == index  # no clipped duplicates
         w = inside.astype(float)
         s0, s1, s2 = w.sum(1), (w * tau).sum(1), (w * tau * tau).sum(1)
@@ -370,7 +377,7 @@ def tracking_errors(tracked: np.ndarray, truth: np.ndarray) -> dict:
 
 def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240), layers: int = 10,
                       particles: int = 256, seed: int = 0, skip_s: float = 1.0, scale: float | None = 1.0,
-                      smooth_frames: int = 0) -> dict:
+                      smooth_frames: int = 0, smooth_lead: int | None = None) -> dict:
     """Render ``motion``, subtract the background, track it with ``bundle``'s dynamics, measure.
 
     Parameters
@@ -386,15 +393,18 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
     scale : the tracker's ``scale`` (:class:`~pipeline.vision.apf.AnnealedParticleFilter`):
         1 (the pipeline's default) tracks the model's size, None estimates the person's.
     smooth_frames : 0 (the default) measures the tracker's own, online output; more smooths
-        its root and heading offline over that many frames either side
-        (:func:`smooth_track`) and measures that.
+        its root and heading over that many frames before each (:func:`smooth_track`) and
+        measures that.
+    smooth_lead : how many frames after each the smoothing uses (None: ``smooth_frames``,
+        offline; fewer: what a streaming pipeline could give that many frames late).
 
     Returns a JSON-ready dict: ``frames``, ``mpjpe_mm``, ``root_error_mm``, ``pck_150mm``,
     ``fps`` (tracker frames per second, the tracker alone), ``layers``, ``particles``, and
     ``mpjpe_mm_after_init``, ``tracked_frames``, ``mean_confidence``, ``silhouette_f1`` (the
     background subtraction against the true masks), ``size``, ``stature`` (rendered, metres)
-    and ``model_stature`` (the tracker's, metres), ``mode`` (``"online"``, or
-    ``"offline-smoothed"`` with ``smooth_frames`` and the unsmoothed ``mpjpe_mm_online``),
+    and ``model_stature`` (the tracker's, metres), ``mode`` (``"online"``; or
+    ``"offline-smoothed"`` or ``"fixed-lag-smoothed"``, with ``smooth_frames``,
+    ``smooth_lead`` and the unsmoothed ``mpjpe_mm_online``),
     ``scale`` (the tracker's person size at the end: 1 unless estimated).
     """
     from .stages import PipelineOptions, check_bundle
@@ -418,8 +428,10 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
     extra = {"mode": "online"}
     if smooth_frames:
         online = tracking_errors(result.poses, take.poses)
-        result = smooth_track(result, smooth_frames)
-        extra = {"mode": "offline-smoothed", "smooth_frames": int(smooth_frames),
+        lead = smooth_frames if smooth_lead is None else int(smooth_lead)
+        result = smooth_track(result, smooth_frames, lead)
+        extra = {"mode": "offline-smoothed" if lead == smooth_frames else "fixed-lag-smoothed",
+                 "smooth_frames": int(smooth_frames), "smooth_lead": lead,
                  "mpjpe_mm_online": _round(online["mpjpe_mm"], 1)}
     errors = tracking_errors(result.poses, take.poses)
     skip = min(int(round(skip_s * motion.fps)), max(0, result.frames - 1))

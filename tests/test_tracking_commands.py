@@ -158,8 +158,16 @@ def test_smoothing_straightens_a_jittered_walk_and_keeps_the_poses():
     assert turn.mean() < 0.25 * np.abs(heading[ok] - 0.2).mean() and turn.max() < 0.075  # worst at a run's ends
     np.testing.assert_allclose(features.to_body_frame(smooth.poses[ok])[0], local[ok], atol=1e-9)
     np.testing.assert_array_equal(smooth_track(tracked, 0).poses, tracked.poses)
+    # With a lead of 2 a frame's result depends on no frame more than 2 after it.
+    later = tracked.poses.copy()
+    later[15:] += [0.5, 0.0, 0.0]
+    moved = TrackedSequence(later, tracked.roots, heading, tracked.states, tracked.confidences, 30.0, tracked.camera)
+    np.testing.assert_allclose(smooth_track(moved, 5, lead=2).poses[:13], smooth_track(tracked, 5, lead=2).poses[:13])
+    assert not np.allclose(smooth_track(moved, 5).poses[12], smooth_track(tracked, 5).poses[12])
     with pytest.raises(InputError, match="half_window"):
         smooth_track(tracked, -1)
+    with pytest.raises(InputError, match="lead"):
+        smooth_track(tracked, 3, lead=4)
 
 
 def test_evaluate_tracking_modes(model_file, clip):
@@ -173,6 +181,9 @@ def test_evaluate_tracking_modes(model_file, clip):
     assert both["mode"] == "offline-smoothed" and both["smooth_frames"] == 4
     assert both["scale"] != 1.0 and 0.85 <= both["scale"] <= 1.2  # estimated
     assert both["mpjpe_mm_online"] > 0 and both["mpjpe_mm"] > 0
+    lagged = evaluate_tracking(bundle, motion, smooth_frames=4, smooth_lead=1, **fast)
+    assert lagged["mode"] == "fixed-lag-smoothed" and lagged["smooth_lead"] == 1
+    assert lagged["mpjpe_mm_online"] == online["mpjpe_mm"]  # the same tracker run, then smoothed
     with pytest.raises(InputError, match="scale"):
         evaluate_tracking(bundle, motion, scale=0.0, **fast)
     with pytest.raises(InputError, match="smooth_frames"):
