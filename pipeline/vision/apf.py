@@ -52,7 +52,8 @@ World position: the silhouettes are opened (spurs and contact-shadow trails woul
 bottom edge, the main cue to the distance from the camera) and the cones widened by the
 silhouette's margin, estimated from the track (:func:`~pipeline.vision.body_model.outline_offset`):
 background subtraction makes a person look about a pixel wider, hence nearer and turned
-toward the camera.
+toward the camera. Optionally (``scale=None``) the person's size against the model's is
+estimated the same way, from the silhouette's height above the floor point under it.
 """
 
 from __future__ import annotations
@@ -233,8 +234,8 @@ class AnnealedParticleFilter:
         from ``margin_start``, within [0, ``max_margin``]. Background subtraction on
         compressed video leaves about 0.5–1.5 px; an exact mask 0.
     scale : the person's size against the model's poses and ``stature`` (the pose, cones and
-        stature are all multiplied by it; default 1: the model's size); None estimates it from the track
-        like the margin: every ``margin_every`` frames with a trusted estimate, the height of
+        stature are all multiplied by it; default 1: the model's size); None estimates it from
+        the track like the margin: every ``margin_every`` frames with a trusted estimate, the height of
         the silhouette (without its margin) above the floor point under it, over the same
         height of the estimated pose drawn as the cone body, times the scale in use; the
         median of the last ``margin_window`` measurements, within ``scale_range``. A model
@@ -610,7 +611,7 @@ class AnnealedParticleFilter:
 
     def _plausible_height(self, foot: np.ndarray, pixel_height: float) -> bool:
         """Whether a silhouette ``pixel_height`` tall fits a person of ``stature`` standing at ``foot``."""
-        top = foot + np.array([0.0, self.body.stature, 0.0])
+        top = foot + np.array([0.0, self._scale * self.stature, 0.0])
         uv, depth = self.camera.project(np.stack([foot, top]))
         if np.any(depth <= 0):
             return False
@@ -697,7 +698,7 @@ class AnnealedParticleFilter:
         """
         if result.confidence < self.recover_below or self._rival is not None:
             return
-        offset = outline_offset(silhouette, result.pose, self.camera, self.body.stature, self.opening, obs.bbox)
+        offset = outline_offset(silhouette, result.pose, self.camera, self._scale * self.stature, self.opening, obs.bbox)
         if np.isfinite(offset):
             self._offsets.append(offset)
             self._margin = float(np.clip(np.median(self._offsets), 0.0, self.max_margin))
@@ -717,7 +718,7 @@ class AnnealedParticleFilter:
         if self.opening > 1:
             mask = _open_silhouette(mask, self.opening)
         seen = _silhouette_stature(mask, self.camera, self._margin)
-        drawn = _silhouette_stature(project_silhouette(result.pose, self.camera, self.body.stature), self.camera)
+        drawn = _silhouette_stature(project_silhouette(result.pose, self.camera, self._scale * self.stature), self.camera)
         if np.isfinite(seen) and np.isfinite(drawn) and drawn > 0:
             self._sizes.append(self._scale * seen / drawn)
             self._set_scale(float(np.clip(np.median(self._sizes), *self.scale_range)))
