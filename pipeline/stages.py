@@ -76,6 +76,10 @@ class PipelineOptions:
         it carries no noise statistics, so the subtractor's noise floor stands in for them.
     overlay_skeleton : draw the tracked person's skeleton over the frame too.
     seed : random seed of the tracker.
+    estimate_size : let the tracker estimate the person's size against the model's from the
+        silhouettes (``AnnealedParticleFilter(scale=None)``) instead of tracking the model's
+        size; off by default (it helps a person of another size, hurts some walks: see
+        docs/tracking.md).
     max_frames : process only the first N frames (None: the whole video).
     tracker_process : run the tracker in a process of its own (:mod:`pipeline.tracker_process`)
         so it has a core to itself instead of sharing the GIL with the other stages.
@@ -91,6 +95,7 @@ class PipelineOptions:
     background_image: str | None = None
     overlay_skeleton: bool = False
     seed: int = 0
+    estimate_size: bool = False
     max_frames: int | None = None
     tracker_process: bool = True
 
@@ -342,7 +347,8 @@ def make_tracker(bundle, camera: Camera, options: PipelineOptions):
     from .vision.apf import AnnealedParticleFilter
 
     stature = float((bundle.info.get("stature") or {}).get("mean") or 1.75)
-    settings = dict(stature=stature, n_layers=options.layers, n_particles=options.particles, random_state=options.seed)
+    settings = dict(stature=stature, n_layers=options.layers, n_particles=options.particles, random_state=options.seed,
+                    scale=None if options.estimate_size else 1.0)
     if options.tracker_process:
         return ProcessTracker(bundle.pca_a, bundle.hmm, camera, **settings)
     return AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, **settings)

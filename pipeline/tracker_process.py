@@ -121,7 +121,7 @@ class ProcessTracker:
     def _receive(self) -> bytes:
         try:
             reply = self._connection.recv_bytes()
-        except EOFError:
+        except (EOFError, ConnectionResetError):
             raise TrackerProcessError(f"the tracker process ended (exit code {self._process.exitcode})") from None
         if reply.startswith(b"E"):
             raise TrackerProcessError(reply[1:].decode(errors="replace"))

@@ -125,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=_positive_int, default=None, help="track only the first N frames")
     p.add_argument("--calibrate", action="store_true", help="estimate the camera from the people in the video first (see vfriend calibrate)")
     p.add_argument("--stature", type=float, default=1.7, help="with --calibrate: the people's assumed height, metres (default 1.7)")
+    p.add_argument("--estimate-size", action="store_true", help="estimate the person's size from the silhouettes instead of using the model's")
+    p.add_argument("--smooth", type=_non_negative_int, default=0, metavar="N",
+                   help="afterwards, smooth the root and heading over N frames either side (offline; default 0: the tracker's own output)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output POSES.npz")
     p = _command(sub, "calibrate", "service.commands.tracking:calibrate",
@@ -158,6 +161,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--particles", type=_positive_int, default=256)
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the rendering and the tracker; synth:ACTION takes use seed + 1000 (not the training takes)")
+    p.add_argument("--estimate-size", action="store_true", help="the tracker estimates the person's size (default: the model's)")
+    p.add_argument("--smooth", type=_non_negative_int, default=0, metavar="N",
+                   help="measure the track with its root and heading smoothed over N frames either side (default 0: online output)")
+    p.add_argument("--smooth-lead", type=_non_negative_int, default=None, metavar="L",
+                   help="with --smooth: use only L frames ahead (what a stream could give L frames late; default N)")
     p.add_argument("--json", action="store_true", help="print one JSON object (the default and only format)")
     p = _command(ev, "background", "service.commands.background:eval_background", "F1 and speed of the background subtraction methods")
     p.add_argument("--json", action="store_true")
@@ -175,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
     p.add_argument("--max-frames", type=_positive_int, default=None, help="process only the first N frames")
     p.add_argument("--overlay-skeleton", action="store_true", help="draw the tracked person's skeleton too")
+    p.add_argument("--estimate-size", action="store_true", help="the tracker estimates the person's size (default: the model's)")
     p.add_argument("--out", required=True)
     p = _command(sub, "demo", "service.commands.run:demo", "the main job on the built-in synthesiser")
     p.add_argument("--action", choices=("handshake", "push", "pull"), default="handshake")

@@ -110,6 +110,39 @@ def test_track_is_reproducible_by_seed(model_file, clip, tmp_path, capsys):
     assert np.array_equal(runs[0], runs[1], equal_nan=True) and not np.array_equal(runs[0], runs[2], equal_nan=True)
 
 
+def test_track_size_estimate_and_smoothing_options(model_file, clip, tmp_path, capsys):
+    folder, _ = clip
+    common = ["track", str(folder / "video.mp4"), "--model", str(model_file), "--background-clip",
+              str(folder / "empty.mp4"), *FAST, "--seed", "3", "--max-frames", "16"]
+    plain, smoothed = tmp_path / "plain.npz", tmp_path / "smoothed.npz"
+    assert main([*common, "--out", str(plain)]) == 0
+    assert _json_line(capsys)["smooth_frames"] == 0
+    assert main([*common, "--smooth", "3", "--out", str(smoothed)]) == 0
+    summary = _json_line(capsys)
+    assert summary["smooth_frames"] == 3 and summary["estimate_size"] is False
+    raw, smooth = TrackedSequence.load(plain), TrackedSequence.load(smoothed)
+    ok = raw.tracked
+    # The same tracker run, its root and heading re-fitted; the body-frame poses kept.
+    assert np.array_equal(ok, smooth.tracked) and not np.allclose(raw.roots[ok], smooth.roots[ok])
+    assert np.allclose(features.to_body_frame(raw.poses[ok])[0], features.to_body_frame(smooth.poses[ok])[0], atol=1e-9)
+    assert np.allclose(smooth_track(raw, 3).poses[ok], smooth.poses[ok])
+    sized = tmp_path / "sized.npz"
+    assert main([*common, "--estimate-size", "--out", str(sized)]) == 0
+    assert _json_line(capsys)["estimate_size"] is True
+    assert not np.allclose(TrackedSequence.load(sized).poses[ok], raw.poses[ok])  # another tracker
+
+
+def test_eval_tracking_options(model_file, clip, capsys):
+    folder, _ = clip
+    common = ["eval", "tracking", "--model", str(model_file), "--motion", str(folder / "take.npz"), *FAST, "--json"]
+    assert main([*common, "--estimate-size", "--smooth", "4", "--smooth-lead", "1"]) == 0
+    result = _json_line(capsys)
+    assert result["mode"] == "fixed-lag-smoothed" and result["smooth_frames"] == 4 and result["smooth_lead"] == 1
+    assert 0.85 <= result["scale"] <= 1.2 and result["scale"] != 1.0
+    assert main([*common, "--smooth", "2", "--smooth-lead", "3"]) == 2
+    assert "--smooth-lead" in capsys.readouterr().err
+
+
 def test_eval_tracking_json(model_file, clip, capsys):
     folder, _ = clip
     assert main(["eval", "tracking", "--model", str(model_file), "--motion", str(folder / "take.npz"),

@@ -55,7 +55,8 @@ def run(args) -> int:
     info = probe(args.video)
     options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera,
                               background_frames=args.background_frames, background_clip=args.background_clip,
-                              max_frames=args.max_frames, overlay_skeleton=args.overlay_skeleton)
+                              max_frames=args.max_frames, overlay_skeleton=args.overlay_skeleton,
+                              estimate_size=args.estimate_size)
     bar = ProgressBar(min(info.frames, args.max_frames or info.frames))
     try:
         summary = asyncio.run(run_pipeline(args.video, bundle, args.out, options, progress=bar))

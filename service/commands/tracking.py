@@ -43,7 +43,7 @@ def _check_output(path: str) -> Path:
 
 def track(args) -> int:
     from pipeline.stages import PipelineOptions
-    from pipeline.tracking import track_video
+    from pipeline.tracking import smooth_track, track_video
     from pipeline.vision.camera import Camera
     from pipeline.vision.video import probe
 
@@ -63,14 +63,16 @@ def track(args) -> int:
                                               background_clip=args.background_clip)
     options = PipelineOptions(layers=args.layers, particles=args.particles, seed=args.seed,
                               background_frames=args.background_frames, background_clip=args.background_clip,
-                              max_frames=args.max_frames)
+                              max_frames=args.max_frames, estimate_size=args.estimate_size)
     bar = ProgressBar(min(info.frames, args.max_frames or info.frames))
     try:
         result = track_video(args.video, bundle, options, camera=camera, progress=lambda done: bar(done, {}))
     finally:
         bar.close()
+    if args.smooth:
+        result = smooth_track(result, args.smooth)
     result.save(out)
-    summary = {**result.summary(), "out": str(out)}
+    summary = {**result.summary(), "smooth_frames": args.smooth, "estimate_size": args.estimate_size, "out": str(out)}
     if calibration is not None:
         summary["camera"] = {k: calibration[k] for k in ("height_m", "pitch_deg", "fov_deg")}
     print(json.dumps(summary))
@@ -88,8 +90,11 @@ def eval_tracking(args) -> int:
     bundle = _load_bundle(args.model)
     motion, person = choose_motion(args.motion, person=args.person, take=args.take, fps=bundle.fps,
                                    synth_seed=args.seed + TEST_SEED_OFFSET)
+    if args.smooth_lead is not None and args.smooth_lead > args.smooth:
+        raise InputError("--smooth-lead", f"expected at most --smooth ({args.smooth}) frames, got {args.smooth_lead}")
     result = evaluate_tracking(bundle, motion, size=(width, height), layers=args.layers, particles=args.particles,
-                               seed=args.seed)
+                               seed=args.seed, scale=None if args.estimate_size else 1.0,
+                               smooth_frames=args.smooth, smooth_lead=args.smooth_lead)
     result.update(motion=" ".join(args.motion), person=person, take=args.take, model=str(args.model))
     print(json.dumps(result))
     return 0
