@@ -207,9 +207,8 @@ def smooth_track(tracked: TrackedSequence, half_window: int = 12, lead: int | No
     Each tracked frame's body-frame pose is put back at a root ``(x, z)`` and heading fitted by
     a straight line over the tracked frames from ``half_window`` frames before it to ``lead``
     frames after it (None: ``half_window``; in the same run of consecutive tracked frames),
-    evaluated at that frame: a person's pelvis and
-    facing move smoothly, while the tracker's estimates of them, from one silhouette at a time,
-    jitter with the gait (seen from the front, the distance from the camera rests on where the
+    evaluated at that frame: a person's pelvis and facing move smoothly, while the tracker's
+    estimates of them, from one silhouette at a time, jitter with the gait (seen from the front, the distance from the camera rests on where the
     feet meet the floor). The body-frame poses, states and confidences are kept as they are.
     A frame's result depends on the frames up to ``lead`` after it, so a streaming pipeline
     could only give it ``lead`` frames late (a fixed-lag smoother); the pipeline does not.

@@ -66,8 +66,7 @@ import numpy as np
 from .. import skeleton
 from ..errors import InputError
 from ..models import features
-from .body_model import ConeBodyModel, Likelihood, Observation, outline_offset
-from .body_model import _open as _open_silhouette
+from .body_model import ConeBodyModel, Likelihood, Observation, open_silhouette, outline_offset
 from .camera import Camera
 
 
@@ -716,7 +715,7 @@ class AnnealedParticleFilter:
             return
         mask = np.ascontiguousarray(silhouette, dtype=bool)
         if self.opening > 1:
-            mask = _open_silhouette(mask, self.opening)
+            mask = open_silhouette(mask, self.opening)
         seen = _silhouette_stature(mask, self.camera, self._margin)
         drawn = _silhouette_stature(project_silhouette(result.pose, self.camera, self._scale * self.stature), self.camera)
         if np.isfinite(seen) and np.isfinite(drawn) and drawn > 0:

@@ -359,7 +359,7 @@ class Observation:
                                            f"got shape {mask.shape}")
         mask = np.ascontiguousarray(mask, dtype=bool)
         if open_size > 1:
-            mask = _open(mask, open_size)
+            mask = open_silhouette(mask, open_size)
         width = min(int(working_width), camera.width)
         height = max(1, int(round(camera.height * width / camera.width)))
         work = working_camera(camera, width, height)
@@ -436,7 +436,7 @@ def outline_offset(silhouette: np.ndarray, pose: np.ndarray, camera: Camera, sta
         return float("nan")
     mask = np.ascontiguousarray(silhouette, dtype=bool)
     if open_size > 1:
-        mask = _open(mask, open_size)
+        mask = open_silhouette(mask, open_size)
     x0, y0, x1, y1 = (0, 0, camera.width - 1, camera.height - 1) if box is None else box
     x0, y0 = max(0, min(x0, cols[0]) - 4), max(0, min(y0, rows[0]) - 4)
     x1, y1 = min(camera.width, max(x1, cols[-1]) + 5), min(camera.height, max(y1, rows[-1]) + 5)
@@ -446,7 +446,10 @@ def outline_offset(silhouette: np.ndarray, pose: np.ndarray, camera: Camera, sta
     return (np.count_nonzero(mask & ~body) - np.count_nonzero(body & ~mask)) / max(outline, 1)
 
 
-def _open(mask: np.ndarray, size: int) -> np.ndarray:
+def open_silhouette(mask: np.ndarray, size: int) -> np.ndarray:
+    """Morphological opening of ``mask`` ``(H, W)`` bool with a ``size`` × ``size`` square,
+    which takes off spurs and thin trails; the mask as it is when the opening would remove
+    more than half of it (a person so small or thin that the opening would erase them)."""
     opened = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, np.ones((size, size), np.uint8)).view(bool)
     if 2 * np.count_nonzero(opened) < np.count_nonzero(mask):
         return mask
