@@ -733,6 +733,12 @@ components:
           title: Particles
           description: particles per layer
           default: 256
+        estimate_size:
+          type: boolean
+          title: Estimate Size
+          description: 'the tracker estimates the person''s size against the model''s from the silhouettes
+            (default: the model''s size)'
+          default: false
       type: object
       required:
       - video
@@ -937,6 +943,11 @@ components:
           type: integer
           title: Particles
           description: particles per layer
+        estimate_size:
+          type: boolean
+          title: Estimate Size
+          description: 'the tracker estimates the person''s size (jobs made before this option: false)'
+          default: false
       type: object
       required:
       - lag

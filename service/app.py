@@ -171,7 +171,7 @@ def _job_info(job: JobRow) -> JobInfo:
     return JobInfo(
         id=job.id, state=job.state, model=job.model_id, created_at=job.created_at, started_at=job.started_at,
         finished_at=job.finished_at, progress=progress, frames_done=job.frames_done, frames_total=job.frames_total,
-        options=JobOptions(**{k: job.options[k] for k in ("lag", "layers", "particles")}),
+        options=JobOptions(**{k: job.options[k] for k in JobOptions.model_fields if k in job.options}),
         stages={k: StageFigures(**v) for k, v in (job.stages or {}).items()},
         summary=job.summary, error=job.error, input_name=job.upload_name, status_url=base, stream_url=f"{base}/stream",
         video_url=f"{base}/video", poses_url=f"{base}/poses",
@@ -386,6 +386,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lag: Annotated[int, Form(ge=0, le=120, description="trellis lag in frames")] = 10,
         layers: Annotated[int, Form(ge=1, le=30, description="annealing layers of the tracker")] = 10,
         particles: Annotated[int, Form(ge=16, le=4096, description="particles per layer")] = 256,
+        estimate_size: Annotated[bool, Form(description="the tracker estimates the person's size against the "
+                                                        "model's from the silhouettes (default: the model's size)")] = False,
     ) -> JobCreated:
         """Upload a video and start a job: 201 with where to watch it. The video is checked by
         decoding it first; limits on size, duration and frame size apply."""
@@ -411,7 +413,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except BaseException:
             await asyncio.to_thread(shutil.rmtree, directory, True)
             raise
-        options = {"lag": lag, "layers": layers, "particles": particles}
+        options = {"lag": lag, "layers": layers, "particles": particles, "estimate_size": estimate_size}
         await asyncio.to_thread(store.add_job, job_id, model, options, (video.filename or "")[:200], info.frames)
         try:
             jobs.submit(job_id)

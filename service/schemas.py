@@ -75,6 +75,7 @@ class JobOptions(BaseModel):
     lag: int = Field(description="trellis lag in frames")
     layers: int = Field(description="annealing layers of the tracker")
     particles: int = Field(description="particles per layer")
+    estimate_size: bool = Field(default=False, description="the tracker estimates the person's size (jobs made before this option: false)")
 
 
 class JobInfo(BaseModel):

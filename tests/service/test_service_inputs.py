@@ -72,6 +72,7 @@ def test_unknown_model(client, media):
     ({"layers": "0"}, "layers"),
     ({"particles": "100000"}, "particles"),
     ({"model": ""}, "model"),
+    ({"estimate_size": "perhaps"}, "estimate_size"),
 ])
 def test_malformed_options_name_the_field(client, media, options, field):
     error = _assert_error(upload(client, media.clip, **options), 422, "invalid_request", field)

@@ -40,7 +40,7 @@ def test_upload_stream_download(server, client, media):
     assert info["frames_done"] == info["frames_total"] == media.clip_frames
     assert {"ingest", "background", "tracker", "trellis", "render", "encode"} <= set(info["stages"])
     assert all(stage["frames"] == media.clip_frames and stage["fps"] > 0 for stage in info["stages"].values())
-    assert info["options"] == {"lag": 5, "layers": 2, "particles": 32}
+    assert info["options"] == {"lag": 5, "layers": 2, "particles": 32, "estimate_size": False}
     assert info["summary"]["frames"] == media.clip_frames
 
     webm = client.get(job["video_url"], params={"format": "webm"})
@@ -79,6 +79,14 @@ def test_client_file_name_is_never_a_path(server, client, media):
     folder = server.data_dir / "jobs" / job["id"]
     assert (folder / "input.mp4").is_file()
     assert not list(server.data_dir.parent.rglob("evil*")), "nothing is written under the client's name"
+
+
+def test_a_job_can_estimate_the_persons_size(client, media):
+    created = upload(client, media.clip, estimate_size="true")
+    assert created.status_code == 201, created.text
+    job = wait_job(client, created.json()["id"])
+    assert job["state"] == "done", job["error"]
+    assert job["options"] == {"lag": 5, "layers": 2, "particles": 32, "estimate_size": True}
 
 
 def test_four_jobs_at_once_stream_complete_and_in_order(server, client, media):
