@@ -37,7 +37,7 @@ class LiveSession:
         self._background_frames: list[np.ndarray] = []
         self._background: BackgroundStage | None = None
         self._tracker = TrackerStage(make_tracker(bundle, camera, options))
-        self._trellis = TrellisStage(bundle, lag)
+        self._trellis = TrellisStage(bundle, lag, smooth_frames=options.smooth_frames)
         self.frames = 0
 
     @property

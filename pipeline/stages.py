@@ -76,6 +76,10 @@ class PipelineOptions:
         it carries no noise statistics, so the subtractor's noise floor stands in for them.
     overlay_skeleton : draw the tracked person's skeleton over the frame too.
     seed : random seed of the tracker.
+    smooth_frames : smooth the tracked person's root and heading over this many frames before
+        each and ``min(lag, smooth_frames)`` after it while the frame waits for its friend
+        (:class:`TrellisStage`; 0 or lag 0: the tracker's own poses). The friend is generated
+        from the tracker's own poses either way.
     estimate_size : let the tracker estimate the person's size against the model's from the
         silhouettes (``AnnealedParticleFilter(scale=None)``) instead of tracking the model's
         size; off by default (it helps a person of another size, hurts some walks: see
@@ -95,6 +99,7 @@ class PipelineOptions:
     background_image: str | None = None
     overlay_skeleton: bool = False
     seed: int = 0
+    smooth_frames: int = 12
     estimate_size: bool = False
     max_frames: int | None = None
     tracker_process: bool = True
@@ -149,22 +154,40 @@ class TrellisStage(Stage):
     sequence (its frames are decided at once) and passes on with no friend. Each decided
     frame's record goes straight to the pose stream (file and subscribers), so clients get the
     friend without waiting for the renderer.
+
+    While a frame waits for its friend, the frames after it are tracked: with
+    ``smooth_frames`` > 0 and a lag, the tracked person's root and heading are smoothed over
+    ``smooth_frames`` frames before it and ``min(lag, smooth_frames)`` after it
+    (:class:`pipeline.smoothing.StreamingSmoother`) when it leaves, at no extra delay. The
+    friend is generated from the tracker's own poses, as they arrive.
     """
 
     name = "trellis"
 
-    def __init__(self, bundle, lag: int, poses: "PoseOutput | None" = None):
+    def __init__(self, bundle, lag: int, poses: "PoseOutput | None" = None, smooth_frames: int = 0):
+        from .smoothing import StreamingSmoother
+
         self.online = bundle.online(lag=lag)
         self.poses = poses
         self.waiting: deque[Frame] = deque()  # frames in the trellis, not yet decided, in order
+        lead = min(lag, smooth_frames)
+        self.smoother = StreamingSmoother(smooth_frames, lead, max_wait=lag) if lead > 0 else None
 
     def _decided(self, emitted: list[tuple[int, np.ndarray]]) -> list[Frame]:
         out = []
         for _, b_pose in emitted:  # emitted in order, one per waiting frame
             frame = self.waiting.popleft()
             frame.b_pose = b_pose
+            if self.smoother is not None:
+                frame.a_pose = self.smoother.smoothed(frame.index)
             out.append(frame)
         return out
+
+    def _end_run(self) -> list[Frame]:
+        decided = self._decided(self.online.flush())
+        if self.smoother is not None:
+            self.smoother.end_run()
+        return decided
 
     def _publish(self, frames: list[Frame]) -> list[Frame]:
         if self.poses is not None:
@@ -174,12 +197,14 @@ class TrellisStage(Stage):
 
     def process(self, frame: Frame) -> list[Frame]:
         if frame.a_pose is None or not np.isfinite(frame.a_pose).all():
-            return self._publish(self._decided(self.online.flush()) + [frame])
+            return self._publish(self._end_run() + [frame])
         self.waiting.append(frame)
+        if self.smoother is not None:
+            self.smoother.push(frame.index, frame.a_pose)
         return self._publish(self._decided(self.online.push(frame.a_pose)))
 
     def flush(self) -> list[Frame]:
-        return self._publish(self._decided(self.online.flush()))
+        return self._publish(self._end_run())
 
     def close(self) -> None:
         if self.poses is not None:
@@ -377,7 +402,7 @@ def _build(video_path: Path, bundle, out_dir: Path, options: PipelineOptions, st
     stages = [
         BackgroundStage(subtractor),
         tracker,
-        TrellisStage(bundle, options.lag, poses),
+        TrellisStage(bundle, options.lag, poses, smooth_frames=options.smooth_frames),
         RenderStage(camera, skeleton.height(bundle.b_poses), options.overlay_skeleton, a_stature=stature),
         EncodeSink(out_dir, info.fps, size),
     ]

@@ -202,50 +202,21 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
 
 
 def smooth_track(tracked: TrackedSequence, half_window: int = 12, lead: int | None = None) -> TrackedSequence:
-    """Smoothing of a track's floor position and heading that uses later frames too.
-
-    Each tracked frame's body-frame pose is put back at a root ``(x, z)`` and heading fitted by
-    a straight line over the tracked frames from ``half_window`` frames before it to ``lead``
-    frames after it (None: ``half_window``; in the same run of consecutive tracked frames),
-    evaluated at that frame: a person's pelvis and facing move smoothly, while the tracker's
-    estimates of them, from one silhouette at a time, jitter with the gait (seen from the front, the distance from the camera rests on where the
-    feet meet the floor). The body-frame poses, states and confidences are kept as they are.
-    A frame's result depends on the frames up to ``lead`` after it, so a streaming pipeline
-    could only give it ``lead`` frames late (a fixed-lag smoother); the pipeline does not.
+    """The track with its floor position and heading smoothed by local straight lines over the
+    tracked frames from ``half_window`` before each to ``lead`` after it (None: ``half_window``,
+    offline), body-frame poses, states and confidences kept (:mod:`pipeline.smoothing`).
 
     Returns a new :class:`TrackedSequence` (``half_window`` 0: a copy).
     """
     from .models import features
+    from .smoothing import check_window, smooth_poses
 
-    if half_window < 0:
-        raise InputError("half_window", f"expected a number of frames >= 0, got {half_window}")
-    lead = half_window if lead is None else int(lead)
-    if not 0 <= lead <= half_window:
-        raise InputError("lead", f"expected a number of frames from 0 to half_window ({half_window}), got {lead}")
+    lead = check_window(half_window, lead)
     ok = tracked.tracked
     poses, roots, headings = tracked.poses.copy(), tracked.roots.copy(), tracked.headings.copy()
     if half_window > 0 and ok.any():
-        local, root, heading = features.to_body_frame(tracked.poses[ok])
-        run = np.cumsum(~ok)[ok]  # the run of consecutive tracked frames each one belongs to
-        frame = np.flatnonzero(ok)
-        values = np.column_stack([root, features.unwrap_heading(heading)])  # (N, 3)
-        # Local straight-line fit at every frame at once: a (N, 2h+1) window of neighbours.
-        offsets = np.arange(-half_window, half_window + 1)
-        index = np.clip(np.arange(len(frame))[:, None] + offsets, 0, len(frame) - 1)
-        tau = (frame[index] - frame[:, None]).astype(float)
-        inside = (run[index] == run[:, None]) & (tau >= -half_window) & (tau <= lead)
-        inside &= np.arange(len(frame))[:, None] + offsets == index  # no clipped duplicates
-        w = inside.astype(float)
-        s0, s1, s2 = w.sum(1), (w * tau).sum(1), (w * tau * tau).sum(1)
-        sy = np.einsum("nw,nwc->nc", w, values[index])
-        sty = np.einsum("nw,nwc->nc", w * tau, values[index])
-        det = s0 * s2 - s1 * s1
-        line = det > 1e-9
-        fitted = np.where(line[:, None], (s2[:, None] * sy - s1[:, None] * sty) / np.where(line, det, 1.0)[:, None],
-                          sy / s0[:, None])
-        poses[ok] = features.from_body_frame(local, fitted[:, :2], fitted[:, 2])
-        roots[ok] = fitted[:, :2]
-        headings[ok] = np.angle(np.exp(1j * fitted[:, 2]))
+        poses[ok] = smooth_poses(tracked.poses[ok], np.flatnonzero(ok), half_window, lead)
+        _, roots[ok], headings[ok] = features.to_body_frame(poses[ok])
     return TrackedSequence(poses, roots, headings, tracked.states.copy(), tracked.confidences.copy(),
                            tracked.fps, tracked.camera, tracked.seconds)
 

@@ -183,6 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
     p.add_argument("--max-frames", type=_positive_int, default=None, help="process only the first N frames")
     p.add_argument("--overlay-skeleton", action="store_true", help="draw the tracked person's skeleton too")
+    p.add_argument("--smooth", type=_non_negative_int, default=12, metavar="N",
+                   help="stream the person with root and heading smoothed over N frames before and min(N, lag) after (default 12; 0: off)")
     p.add_argument("--estimate-size", action="store_true", help="the tracker estimates the person's size (default: the model's)")
     p.add_argument("--out", required=True)
     p = _command(sub, "demo", "service.commands.run:demo", "the main job on the built-in synthesiser")

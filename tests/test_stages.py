@@ -18,6 +18,7 @@ from pipeline.graph import StageError
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import train_model
 from pipeline.posestream import PoseStream, read_pose_stream
+from pipeline.smoothing import smooth_poses
 from pipeline.stages import QUEUE_SIZE, EncodeSink, PipelineOptions, TrackerStage, processing_size, run_pipeline
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import render_actor
@@ -121,6 +122,34 @@ def test_streaming_equals_offline_generation_when_the_lag_covers_the_video(bundl
     streamed = np.array([r["b_pose"] for r in records])
     offline = bundle.generate(np.array(tracked), lag=None)
     assert np.abs(streamed - offline).max() < 1e-4  # records are rounded to 0.1 mm
+    # The person is streamed with root and heading smoothed (12 frames before, the lag after),
+    # exactly as offline smoothing of the tracker's poses; the friend came from the raw poses.
+    person = np.array([r["a_pose"] for r in records])
+    smoothed = smooth_poses(np.array(tracked), np.arange(FRAMES), 12, 12)
+    assert np.abs(person - smoothed).max() < 1e-4 and np.abs(person - np.array(tracked)).max() > 1e-3
+
+
+def test_vfriend_run_streams_the_smoothed_person_and_the_same_friend(bundle, clip, tmp_path, capsys):
+    from service.cli import main
+
+    model = tmp_path / "model.npz"
+    bundle.save(model)
+    common = ["run", str(clip["video"]), "--model", str(model), "--camera", clip["camera"], "--background-clip",
+              str(clip["empty"]), "--layers", "2", "--particles", "32", "--lag", "6"]
+    streams = {}
+    for name, smooth in (("raw", "0"), ("smoothed", "12")):
+        assert main([*common, "--smooth", smooth, "--out", str(tmp_path / name)]) == 0
+        streams[name], summary = read_pose_stream(tmp_path / name / "poses.msgpack")
+        assert summary["frames"] == FRAMES
+    capsys.readouterr()
+    raw = np.array([r["a_pose"] for r in streams["raw"]], float)
+    smoothed = np.array([r["a_pose"] for r in streams["smoothed"]], float)
+    assert np.isfinite(raw).all(), "the clip's person is tracked in every frame"
+    # 12 frames before each, the lag (6) after: as offline smoothing of the same tracker run.
+    assert np.abs(smoothed - smooth_poses(raw, np.arange(FRAMES), 12, 6)).max() < 2e-4
+    assert np.abs(smoothed - raw).max() > 1e-3
+    friends = [np.array([r["b_pose"] for r in streams[name]], float) for name in ("raw", "smoothed")]
+    np.testing.assert_array_equal(friends[0], friends[1])  # generated from the tracker's own poses
 
 
 def test_a_slow_sink_keeps_ingest_bounded(bundle, clip, tmp_path, monkeypatch):

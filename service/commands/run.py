@@ -56,7 +56,7 @@ def run(args) -> int:
     options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera,
                               background_frames=args.background_frames, background_clip=args.background_clip,
                               max_frames=args.max_frames, overlay_skeleton=args.overlay_skeleton,
-                              estimate_size=args.estimate_size)
+                              smooth_frames=args.smooth, estimate_size=args.estimate_size)
     bar = ProgressBar(min(info.frames, args.max_frames or info.frames))
     try:
         summary = asyncio.run(run_pipeline(args.video, bundle, args.out, options, progress=bar))
