@@ -423,7 +423,8 @@ async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, opti
     progress : called after each finished frame with (frames done, per-stage figures).
 
     Returns the summary (also written to ``summary.json``): ``{"frames", "fps", "stages":
-    {name: {"fps", "frames", ...}}, "lag_frames", "model", ...}``. Cancelling the awaiting task
+    {name: {"fps", "frames", ...}}, "lag_frames", "model", "smooth_frames", "smooth_lead" (the
+    streamed person's smoothing window, frames before and after), ...}``. Cancelling the awaiting task
     stops every stage; the files written so far stay valid (the videos hold the frames done).
     """
     options = options or PipelineOptions()
@@ -459,6 +460,9 @@ async def run_pipeline(video_path: str | Path, bundle, out_dir: str | Path, opti
         "size": f"{size[0]}x{size[1]}",
         "layers": options.layers,
         "particles": options.particles,
+        "smooth_frames": options.smooth_frames,
+        "smooth_lead": min(options.lag, options.smooth_frames),
+        "estimate_size": options.estimate_size,
         "seconds": round(elapsed, 3),
     }
     await asyncio.to_thread(_write_summary, out_dir, summary)

@@ -140,7 +140,8 @@ def test_vfriend_run_streams_the_smoothed_person_and_the_same_friend(bundle, cli
     for name, smooth in (("raw", "0"), ("smoothed", "12")):
         assert main([*common, "--smooth", smooth, "--out", str(tmp_path / name)]) == 0
         streams[name], summary = read_pose_stream(tmp_path / name / "poses.msgpack")
-        assert summary["frames"] == FRAMES
+        assert summary["frames"] == FRAMES and summary["smooth_frames"] == int(smooth)
+        assert summary["smooth_lead"] == min(6, int(smooth)) and summary["estimate_size"] is False
     capsys.readouterr()
     raw = np.array([r["a_pose"] for r in streams["raw"]], float)
     smoothed = np.array([r["a_pose"] for r in streams["smoothed"]], float)
