@@ -23,6 +23,7 @@ import numpy as np
 from . import skeleton
 from .errors import InputError
 from .graph import Stage, StageStats, run_graph
+from .models import features
 from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
 from .vision import video as video_io
 from .vision.background import make_subtractor
@@ -79,7 +80,7 @@ class PipelineOptions:
     smooth_frames : smooth the tracked person's root and heading over this many frames before
         each and ``min(lag, smooth_frames)`` after it while the frame waits for its friend
         (:class:`TrellisStage`; 0 or lag 0: the tracker's own poses). The friend is generated
-        from the tracker's own poses either way.
+        from the tracker's own poses either way, then moved with the smoothed root.
     estimate_size : let the tracker estimate the person's size against the model's from the
         silhouettes (``AnnealedParticleFilter(scale=None)``) instead of tracking the model's
         size; off by default (it helps a person of another size, hurts some walks: see
@@ -159,7 +160,8 @@ class TrellisStage(Stage):
     ``smooth_frames`` > 0 and a lag, the tracked person's root and heading are smoothed over
     ``smooth_frames`` frames before it and ``min(lag, smooth_frames)`` after it
     (:class:`pipeline.smoothing.StreamingSmoother`) when it leaves, at no extra delay. The
-    friend is generated from the tracker's own poses, as they arrive.
+    friend is generated from the tracker's own poses as they arrive, and moved along the floor
+    with the person's smoothed root (it stands where it stood relative to the person).
     """
 
     name = "trellis"
@@ -177,9 +179,13 @@ class TrellisStage(Stage):
         out = []
         for _, b_pose in emitted:  # emitted in order, one per waiting frame
             frame = self.waiting.popleft()
-            frame.b_pose = b_pose
             if self.smoother is not None:
-                frame.a_pose = self.smoother.smoothed(frame.index)
+                smoothed = self.smoother.smoothed(frame.index)
+                # The friend stands where it stood relative to the person: move it with the root.
+                shift = features.root_position(smoothed[None]) - features.root_position(frame.a_pose[None])
+                b_pose = b_pose + np.array([shift[0, 0], 0.0, shift[0, 1]])
+                frame.a_pose = smoothed
+            frame.b_pose = b_pose
             out.append(frame)
         return out
 

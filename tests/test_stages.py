@@ -16,6 +16,7 @@ import pytest
 from pipeline.errors import InputError
 from pipeline.graph import StageError
 from pipeline.mocap.synth import synthesize
+from pipeline.models import features
 from pipeline.models.bundle import train_model
 from pipeline.posestream import PoseStream, read_pose_stream
 from pipeline.smoothing import smooth_poses
@@ -119,17 +120,24 @@ def test_streaming_equals_offline_generation_when_the_lag_covers_the_video(bundl
     asyncio.run(run_pipeline(clip["video"], bundle, tmp_path, options(clip, lag=FRAMES)))
     records, _ = read_pose_stream(tmp_path / "poses.msgpack")
     assert all(np.isfinite(a).all() for a in tracked), "needs every frame tracked to compare with offline"
-    streamed = np.array([r["b_pose"] for r in records])
-    offline = bundle.generate(np.array(tracked), lag=None)
-    assert np.abs(streamed - offline).max() < 1e-4  # records are rounded to 0.1 mm
     # The person is streamed with root and heading smoothed (12 frames before, the lag after),
-    # exactly as offline smoothing of the tracker's poses; the friend came from the raw poses.
+    # exactly as offline smoothing of the tracker's poses; the friend is generated from the
+    # tracker's own poses and moved with the person's smoothed root.
     person = np.array([r["a_pose"] for r in records])
     smoothed = smooth_poses(np.array(tracked), np.arange(FRAMES), 12, 12)
     assert np.abs(person - smoothed).max() < 1e-4 and np.abs(person - np.array(tracked)).max() > 1e-3
+    streamed = np.array([r["b_pose"] for r in records])
+    offline = bundle.generate(np.array(tracked), lag=None) + _root_shift(np.array(tracked), smoothed)
+    assert np.abs(streamed - offline).max() < 1e-4  # records are rounded to 0.1 mm
 
 
-def test_vfriend_run_streams_the_smoothed_person_and_the_same_friend(bundle, clip, tmp_path, capsys):
+def _root_shift(poses: np.ndarray, smoothed: np.ndarray) -> np.ndarray:
+    """``(T, 1, 3)``: how far smoothing moved each frame's root along the floor."""
+    shift = features.root_position(smoothed) - features.root_position(poses)
+    return np.stack([shift[:, 0], np.zeros(len(shift)), shift[:, 1]], axis=1)[:, None]
+
+
+def test_vfriend_run_streams_the_smoothed_person_and_the_friend_beside_them(bundle, clip, tmp_path, capsys):
     from service.cli import main
 
     model = tmp_path / "model.npz"
@@ -149,8 +157,9 @@ def test_vfriend_run_streams_the_smoothed_person_and_the_same_friend(bundle, cli
     # 12 frames before each, the lag (6) after: as offline smoothing of the same tracker run.
     assert np.abs(smoothed - smooth_poses(raw, np.arange(FRAMES), 12, 6)).max() < 2e-4
     assert np.abs(smoothed - raw).max() > 1e-3
-    friends = [np.array([r["b_pose"] for r in streams[name]], float) for name in ("raw", "smoothed")]
-    np.testing.assert_array_equal(friends[0], friends[1])  # generated from the tracker's own poses
+    raw_friend, friend = (np.array([r["b_pose"] for r in streams[name]], float) for name in ("raw", "smoothed"))
+    # The same friend (generated from the tracker's own poses), moved with the smoothed root.
+    assert np.abs(friend - (raw_friend + _root_shift(raw, smoothed))).max() < 3e-4
 
 
 def test_a_slow_sink_keeps_ingest_bounded(bundle, clip, tmp_path, monkeypatch):
