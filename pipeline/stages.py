@@ -25,6 +25,7 @@ from .errors import InputError
 from .graph import Stage, StageStats, run_graph
 from .models import features
 from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
+from .smoothing import StreamingSmoother
 from .vision import video as video_io
 from .vision.background import make_subtractor
 from .vision.camera import Camera
@@ -43,7 +44,8 @@ class Frame:
     timestamp : seconds from the start of the video.
     image : ``(H, W, 3)`` uint8 BGR at the processing size.
     silhouette : ``(H, W)`` bool foreground mask (background subtraction).
-    a_pose : ``(14, 3)`` tracked person, world metres (NaN where no one is tracked).
+    a_pose : ``(14, 3)`` tracked person, world metres (NaN where no one is tracked); from the
+        trellis stage on, with root and heading smoothed (``PipelineOptions.smooth_frames``).
     state : the tracker's HMM state; confidence : the tracker's confidence in [0, 1].
     b_pose : ``(14, 3)`` the friend, world metres (NaN where none).
     composite : ``(H, W, 3)`` uint8 BGR, the frame with the friend drawn in.
@@ -167,8 +169,6 @@ class TrellisStage(Stage):
     name = "trellis"
 
     def __init__(self, bundle, lag: int, poses: "PoseOutput | None" = None, smooth_frames: int = 0):
-        from .smoothing import StreamingSmoother
-
         self.online = bundle.online(lag=lag)
         self.poses = poses
         self.waiting: deque[Frame] = deque()  # frames in the trellis, not yet decided, in order
