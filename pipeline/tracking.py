@@ -35,6 +35,7 @@ import numpy as np
 from . import evaluate, skeleton
 from .errors import InputError
 from .motion import Interaction, Motion
+from .npzfile import read_npz
 from .vision.camera import Camera
 
 #: Synthesised test takes use the training seed plus this, so they are takes the model did not see
@@ -121,13 +122,7 @@ class TrackedSequence:
     def load(cls, path: str | Path) -> "TrackedSequence":
         """Read a file written by :meth:`save`; InputError naming the file for anything else."""
         path = Path(path)
-        if not path.is_file():
-            raise InputError(path, "poses file not found")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                arrays = {key: npz[key] for key in npz.files}
-        except (OSError, ValueError, EOFError) as exc:
-            raise InputError(path, f"not a readable poses file (.npz): {exc}") from None
+        arrays = read_npz(path, "poses file")
         if str(arrays.get("format", "")) != POSES_FORMAT:
             raise InputError(path, f"not a poses file: expected format {POSES_FORMAT!r}")
         try:

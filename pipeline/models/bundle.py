@@ -40,9 +40,7 @@ from __future__ import annotations
 import io
 import json
 import time
-import zipfile
 from collections import deque
-import zlib
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -54,6 +52,7 @@ from scipy.spatial import cKDTree
 from .. import skeleton
 from ..errors import InputError
 from ..motion import Interaction
+from ..npzfile import read_npz
 from . import features
 from .dual_hmm import DualHMM
 from .hmm import GaussianHMM, select_n_states
@@ -343,13 +342,7 @@ class ModelBundle:
     def load(cls, path) -> "ModelBundle":
         """Read a bundle written by :meth:`save`; InputError naming the file for anything else."""
         path = Path(path)
-        if not path.is_file():
-            raise InputError(path, "model bundle not found")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                arrays = {key: npz[key] for key in npz.files}
-        except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, KeyError) as exc:
-            raise InputError(path, f"not a readable model bundle (.npz): {exc}") from None
+        arrays = read_npz(path, "model bundle")
         if "meta.json" not in arrays:
             raise InputError(path, "not a model bundle: no meta.json metadata")
         try:
