@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -12,11 +10,7 @@ from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import ModelBundle
 from service.cli import main
 
-
-def _json_line(capsys) -> dict:
-    out = capsys.readouterr().out.strip().splitlines()
-    assert len(out) == 1, out
-    return json.loads(out[0])
+from cli_helpers import json_line
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +30,7 @@ def model_file(takes_file, tmp_path_factory):
 def test_train_prints_a_summary(takes_file, tmp_path, capsys):
     out = tmp_path / "m.npz"
     assert main(["train", "--data", str(takes_file), "--states", "3", "--seed", "2", "--out", str(out)]) == 0
-    summary = _json_line(capsys)
+    summary = json_line(capsys)
     assert summary["action"] == "handshake" and summary["frames"] == 180 and summary["takes"] == 3
     assert summary["states"] == 3 and set(summary["components"]) == {"a", "b"} and summary["seconds"] >= 0
     bundle = ModelBundle.load(out)
@@ -46,7 +40,7 @@ def test_train_prints_a_summary(takes_file, tmp_path, capsys):
 def test_train_on_synthesised_data(tmp_path, capsys):
     out = tmp_path / "push.npz"
     assert main(["train", "--data", "synth:push", "--states", "3", "--out", str(out)]) == 0
-    summary = _json_line(capsys)
+    summary = json_line(capsys)
     assert summary["action"] == "push" and summary["takes"] == 4
 
 
@@ -55,7 +49,7 @@ def test_train_needs_one_action(tmp_path, capsys):
     assert "--action" in capsys.readouterr().err
     assert main(["train", "--data", "synth:all", "--action", "pull", "--states", "3",
                  "--out", str(tmp_path / "m.npz")]) == 0
-    assert _json_line(capsys)["action"] == "pull"
+    assert json_line(capsys)["action"] == "pull"
 
 
 def test_train_reports_bad_data(tmp_path, capsys):
@@ -71,7 +65,7 @@ def test_generate_writes_a_and_the_friend(model_file, tmp_path, capsys):
     save_interactions(source, inputs)
     out = tmp_path / "friend.npz"
     assert main(["generate", "--model", str(model_file), "--input", str(source), "--out", str(out)]) == 0
-    assert _json_line(capsys)["takes"] == 2
+    assert json_line(capsys)["takes"] == 2
     written = load_interactions(out)
     bundle = ModelBundle.load(model_file)
     for take, given in zip(written, inputs):
@@ -108,7 +102,7 @@ def test_generate_reports_a_bad_model(takes_file, tmp_path, capsys):
 
 def test_eval_generation_on_synthesised_data(capsys):
     assert main(["eval", "generation", "--data", "synth:pull", "--states", "3", "--json"]) == 0
-    result = _json_line(capsys)
+    result = json_line(capsys)
     assert set(result) >= {"actions", "overall", "parameters"}
     assert set(result["actions"]) == {"pull"}
     overall = result["overall"]
@@ -122,7 +116,7 @@ def test_eval_generation_test_file(takes_file, tmp_path, capsys):
     test = tmp_path / "test.npz"
     save_interactions(test, synthesize("handshake", takes=1, seed=3, frames=60))
     assert main(["eval", "generation", "--data", str(takes_file), "--test", str(test), "--states", "3"]) == 0
-    assert _json_line(capsys)["overall"]["takes"] == 1
+    assert json_line(capsys)["overall"]["takes"] == 1
 
 
 def test_eval_generation_argument_errors(takes_file, capsys):
@@ -139,7 +133,7 @@ def test_eval_generation_argument_errors(takes_file, capsys):
 def test_eval_generation_folds_on_synthesised_data(capsys):
     assert main(["eval", "generation", "--data", "synth:handshake", "synth:push", "--folds", "leave-one-pair-out",
                  "--states", "4", "--json"]) == 0
-    result = _json_line(capsys)
+    result = json_line(capsys)
     assert len(result["folds"]) == 4 and result["overall"]["takes"] == 8
     assert result["overall"]["real"]["recognised"] is not None
 
@@ -150,7 +144,7 @@ def test_eval_generation_held_out_pair(shared_data, capsys):
     folder = str(shared_data / "hhi-butepage")
     args = ["eval", "generation", "--data", folder, "--train-pairs", "1,2,3", "--test-pairs", "4", "--states", "20", "--json"]
     assert main(args) == 0
-    result = _json_line(capsys)
+    result = json_line(capsys)
     assert set(result["actions"]) == {"shaking", "waving", "rocket", "parachute"}
     assert result["overall"]["takes"] == 8
     assert main(["eval", "generation", "--data", folder, "--train-pairs", "1,2,4", "--test-pairs", "4"]) == 2

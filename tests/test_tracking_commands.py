@@ -26,18 +26,14 @@ from pipeline.vision.scene import apply_sensor_effects, procedural_room
 from pipeline.vision.video import VideoWriter
 from service.cli import main
 
+from cli_helpers import json_line
+
 #: Not 160x120: there the default camera sees a person 48 px tall, whose 2-3 px legs the
 #: likelihood's 3x3 opening (body_model.Observation) erases, and the root lands 0.8 m too far.
 SIZE = (320, 240)
 FRAMES = 24  # frames with the person in them
 EMPTY = 4  # empty frames before them
 FAST = ["--layers", "2", "--particles", "32"]
-
-
-def _json_line(capsys) -> dict:
-    out = capsys.readouterr().out.strip().splitlines()
-    assert len(out) == 1, out
-    return json.loads(out[0])
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +68,7 @@ def test_track_writes_poses(model_file, clip, tmp_path, capsys):
     out = tmp_path / "poses.npz"
     assert main(["track", str(folder / "video.mp4"), "--model", str(model_file), "--camera", str(folder / "camera.json"),
                  "--background-clip", str(folder / "empty.mp4"), *FAST, "--out", str(out)]) == 0
-    summary = _json_line(capsys)
+    summary = json_line(capsys)
     assert summary["frames"] == EMPTY + FRAMES and summary["tracked_frames"] == FRAMES
     assert summary["fps"] == 30.0 and 0.0 < summary["mean_confidence"] <= 1.0 and summary["out"] == str(out)
 
@@ -116,9 +112,9 @@ def test_track_size_estimate_and_smoothing_options(model_file, clip, tmp_path, c
               str(folder / "empty.mp4"), *FAST, "--seed", "3", "--max-frames", "16"]
     plain, smoothed = tmp_path / "plain.npz", tmp_path / "smoothed.npz"
     assert main([*common, "--out", str(plain)]) == 0
-    assert _json_line(capsys)["smooth_frames"] == 0
+    assert json_line(capsys)["smooth_frames"] == 0
     assert main([*common, "--smooth", "3", "--out", str(smoothed)]) == 0
-    summary = _json_line(capsys)
+    summary = json_line(capsys)
     assert summary["smooth_frames"] == 3 and summary["estimate_size"] is False
     raw, smooth = TrackedSequence.load(plain), TrackedSequence.load(smoothed)
     ok = raw.tracked
@@ -128,7 +124,7 @@ def test_track_size_estimate_and_smoothing_options(model_file, clip, tmp_path, c
     assert np.allclose(smooth_track(raw, 3).poses[ok], smooth.poses[ok])
     sized = tmp_path / "sized.npz"
     assert main([*common, "--estimate-size", "--out", str(sized)]) == 0
-    assert _json_line(capsys)["estimate_size"] is True
+    assert json_line(capsys)["estimate_size"] is True
     assert not np.allclose(TrackedSequence.load(sized).poses[ok], raw.poses[ok])  # another tracker
 
 
@@ -136,7 +132,7 @@ def test_eval_tracking_options(model_file, clip, capsys):
     folder, _ = clip
     common = ["eval", "tracking", "--model", str(model_file), "--motion", str(folder / "take.npz"), *FAST, "--json"]
     assert main([*common, "--estimate-size", "--smooth", "4", "--smooth-lead", "1"]) == 0
-    result = _json_line(capsys)
+    result = json_line(capsys)
     assert result["mode"] == "fixed-lag-smoothed" and result["smooth_frames"] == 4 and result["smooth_lead"] == 1
     assert 0.85 <= result["scale"] <= 1.2 and result["scale"] != 1.0
     assert main([*common, "--smooth", "2", "--smooth-lead", "3"]) == 2
@@ -147,7 +143,7 @@ def test_eval_tracking_json(model_file, clip, capsys):
     folder, _ = clip
     assert main(["eval", "tracking", "--model", str(model_file), "--motion", str(folder / "take.npz"),
                  "--size", "320x240", *FAST, "--json"]) == 0
-    result = _json_line(capsys)
+    result = json_line(capsys)
     assert {"frames", "mpjpe_mm", "root_error_mm", "pck_150mm", "fps", "layers", "particles"} <= set(result)
     assert result["frames"] == FRAMES and result["tracked_frames"] == FRAMES
     assert result["layers"] == 2 and result["particles"] == 32 and result["size"] == "320x240"
@@ -343,7 +339,7 @@ def test_calibrate_command_recovers_a_rendered_camera(tmp_path, capsys):
     stature = skeleton.height(take.a.positions)
     out = tmp_path / "camera.json"
     assert main(["calibrate", str(video), "--stature", f"{stature:.3f}", "--background-frames", "10", "--out", str(out)]) == 0
-    report = _json_line(capsys)
+    report = json_line(capsys)
     assert report["frames_used"] > 10 and report["video"]["width"] == width
     fitted = Camera.load(out)
     assert abs(fitted.position[1] - 2.2) < 0.15
@@ -359,7 +355,7 @@ def test_eval_tracking_on_a_held_out_synthesised_handshake(tmp_path, capsys):
     assert main(["train", "--data", "synth:handshake", "--out", str(model)]) == 0
     capsys.readouterr()
     assert main(["eval", "tracking", "--model", str(model), "--motion", "synth:handshake", "--json"]) == 0
-    result = _json_line(capsys)
+    result = json_line(capsys)
     assert result["frames"] == 150 and result["layers"] == 10 and result["particles"] == 256
     assert result["mpjpe_mm"] <= 100  # the target (measured: 41 mm)
     assert result["pck_150mm"] > 0.8 and result["root_error_mm"] < 100
@@ -372,7 +368,7 @@ def test_eval_tracking_on_the_cmu_march(shared_data, tmp_path, capsys):
     assert main(["train", "--data", a_file, b_file, "--out", str(model)]) == 0
     capsys.readouterr()
     assert main(["eval", "tracking", "--model", str(model), "--motion", a_file, b_file, "--json"]) == 0
-    result = _json_line(capsys)
+    result = json_line(capsys)
     assert result["person"] == "B" and result["frames"] == 61 and result["tracked_frames"] == 61
     # Sane, not the 100 mm target, which this model does not reach (measured 150-220 mm
     # over tracker seeds; see docs/tracking-eval.md).
@@ -384,12 +380,12 @@ def test_real_video_calibrates_and_tracks(shared_data, model_file, tmp_path, cap
     video = shared_data / "video" / "one-by-one-person-detection.mp4"
     camera = tmp_path / "camera.json"
     assert main(["calibrate", str(video), "--out", str(camera)]) == 0
-    report = _json_line(capsys)
+    report = json_line(capsys)
     assert 1.2 < report["height_m"] < 3.5 and 0 < report["pitch_deg"] < 45 and report["frames_used"] > 100
     out = tmp_path / "poses.npz"
     assert main(["track", str(video), "--model", str(model_file), "--camera", str(camera), "--max-frames", "120",
                  "--out", str(out)]) == 0
-    summary = _json_line(capsys)
+    summary = json_line(capsys)
     assert summary["frames"] == 120 and summary["tracked_frames"] > 50
     poses = TrackedSequence.load(out).poses
     tracked = poses[np.isfinite(poses).all(axis=(1, 2))]
