@@ -27,7 +27,7 @@ def best(f, n=5):
     return min(ts)
 g = TrellisGenerator(n_candidates=K).fit(a, b, lengths=[150] * 4)
 p = TrellisGenerator(method="paper", n_candidates=K).fit(a, b, lengths=[150] * 4)
-nn = best(lambda: b[g._tree.query(g._whiten(x), k=1)[1]])
+nn = best(lambda: b[g._tree.query(g.whiten(x), k=1)[1]])
 vit = best(lambda: g.generate(x)); pap = best(lambda: p.generate(x))
 def stream():
     o = OnlineTrellis(g, lag=lag)

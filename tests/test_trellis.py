@@ -112,7 +112,7 @@ def test_paper_cost_is_its_product_error_along_the_path(training):
     a_input, _ = _held_out(0, frames=40)
     g.generate(a_input)
     rows = g.indices_
-    d4 = np.linalg.norm(g._whiten(a_input) - g._whiten(a[rows]), axis=1)
+    d4 = np.linalg.norm(g.whiten(a_input) - g.whiten(a[rows]), axis=1)
     errors = [d4[0]]
     for t in range(1, len(rows)):
         d1, d2, d3 = (d[0, 0] for d in g.continuity_terms(rows[t - 1 : t], rows[t : t + 1]))

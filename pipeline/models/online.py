@@ -62,14 +62,15 @@ class OnlineTrellis:
         if pose.shape != (dims,):
             raise InputError("a_pose", f"expected one pose of shape ({dims},), got shape {pose.shape}")
         generator = self.generator
-        rows, d4 = generator.candidates_with_distances(pose[None, :])
+        whitened = generator.whiten(pose[None, :])
+        rows, d4 = generator.nearest(whitened)
         rows, d4 = rows[0], d4[0]
         if self._delta is None:
             self._delta, backpointers = d4, np.zeros_like(rows)
         else:
             previous_rows = self._columns[-1][0]
             carried = generator.carried(previous_rows, self._delta)
-            rows, d4 = generator.column(rows, d4, carried, generator._whiten(pose[None, :])[0])
+            rows, d4 = generator.column(rows, d4, carried, whitened[0])
             self._delta, backpointers = viterbi_step(self._delta, generator.link_cost(previous_rows, rows), d4)
         self._columns.append((rows, backpointers))
         self._arrived += 1

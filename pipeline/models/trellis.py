@@ -236,7 +236,7 @@ class TrellisGenerator:
         self.step_scale_ = step_scale if step_scale > 0 else 1.0
         self.mean_ = a.mean(axis=0)
         self.whitener_ = eigenvectors / np.sqrt(eigenvalues)
-        self.a_whitened_ = self._whiten(a)
+        self.a_whitened_ = self.whiten(a)
         self._tree = cKDTree(self.a_whitened_)
         return self
 
@@ -244,8 +244,9 @@ class TrellisGenerator:
         if not hasattr(self, "_tree"):
             raise RuntimeError("TrellisGenerator is not fitted: call fit(a_frames, b_frames) first")
 
-    def _whiten(self, a: np.ndarray) -> np.ndarray:
-        """``(T, Da)`` → ``(T, Da)``, ``(a - mean_) @ whitener_``, bit-identical for every row whatever T.
+    def whiten(self, a: np.ndarray) -> np.ndarray:
+        """A features in D4's metric (Euclidean there is Mahalanobis here): ``(T, Da)`` →
+        ``(T, Da)``, ``(a - mean_) @ whitener_``, bit-identical for every row whatever T.
 
         A BLAS product may sum in a different order for one row than for many, and a last-bit
         difference can flip a near-tie between candidates; the online window whitens one frame
@@ -273,9 +274,13 @@ class TrellisGenerator:
         ascending (the K training rows whose A frame is nearest the input).
         """
         self._check_fitted()
-        a = _matrix(a_input, "a_input", columns=self.a_frames_.shape[1])
-        k = self.n_columns_
-        d4, rows = self._tree.query(self._whiten(a), k=np.arange(1, k + 1))
+        return self.nearest(self.whiten(_matrix(a_input, "a_input", columns=self.a_frames_.shape[1])))
+
+    def nearest(self, whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`candidates_with_distances` of inputs already :meth:`whiten` -ed: ``(T, Da)`` →
+        ``(rows (T, K) int, d4 (T, K))``."""
+        self._check_fitted()
+        d4, rows = self._tree.query(whitened, k=np.arange(1, self.n_columns_ + 1))
         return rows.astype(np.intp), d4
 
     def candidates(self, a_input) -> np.ndarray:
@@ -327,7 +332,7 @@ class TrellisGenerator:
             raise InputError("indices", f"expected {a.shape[0]} integer training rows, got shape {indices.shape}")
         if indices.min() < 0 or indices.max() >= self.a_frames_.shape[0]:
             raise InputError("indices", f"expected rows in [0, {self.a_frames_.shape[0]}), got {indices.min()}..{indices.max()}")
-        d4 = np.linalg.norm(self._whiten(a) - self._whiten(self.a_frames_[indices]), axis=1)
+        d4 = np.linalg.norm(self.whiten(a) - self.a_whitened_[indices], axis=1)
         links = [self.link_cost(indices[t - 1 : t], indices[t : t + 1])[0, 0] for t in range(1, len(indices))]
         return float(d4.sum() + np.sum(links))
 
@@ -361,8 +366,8 @@ class TrellisGenerator:
         """
         self._check_fitted()
         a = _matrix(a_input, "a_input", columns=self.a_frames_.shape[1])
-        nearest, nearest_d4 = self.candidates_with_distances(a)
-        whitened = self._whiten(a)
+        whitened = self.whiten(a)
+        nearest, nearest_d4 = self.nearest(whitened)
         if self.method == "viterbi":
             rows, path, self.cost_ = self._viterbi(nearest, nearest_d4, whitened)
         else:
