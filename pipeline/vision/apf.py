@@ -68,6 +68,7 @@ from ..errors import InputError
 from ..models import features
 from .body_model import ConeBodyModel, Likelihood, Observation, open_silhouette, outline_offset
 from .camera import Camera
+from .render import project_silhouette
 
 
 @dataclass
@@ -709,14 +710,9 @@ class AnnealedParticleFilter:
         to its top, so an error of the estimate along the line of sight does not enter; the
         margin is taken off the observed silhouette. Only trusted frames count, as for the margin.
         """
-        from .render import project_silhouette
-
         if result.confidence < self.recover_below or self._rival is not None:
             return
-        mask = np.ascontiguousarray(silhouette, dtype=bool)
-        if self.opening > 1:
-            mask = open_silhouette(mask, self.opening)
-        seen = _silhouette_stature(mask, self.camera, self._margin)
+        seen = _silhouette_stature(open_silhouette(silhouette, self.opening), self.camera, self._margin)
         drawn = _silhouette_stature(project_silhouette(result.pose, self.camera, self._scale * self.stature), self.camera)
         if np.isfinite(seen) and np.isfinite(drawn) and drawn > 0:
             self._sizes.append(self._scale * seen / drawn)

@@ -53,6 +53,7 @@ import numpy as np
 from .. import skeleton
 from ..errors import InputError
 from .camera import Camera
+from .render import project_silhouette
 
 #: Cones whose sides form the visible outline of the body (the torso's inner cones do not).
 OUTLINE_SEGMENTS: tuple[str, ...] = (
@@ -357,9 +358,7 @@ class Observation:
         if mask.shape != (camera.height, camera.width):
             raise InputError("silhouette", f"expected a ({camera.height}, {camera.width}) mask to match the camera, "
                                            f"got shape {mask.shape}")
-        mask = np.ascontiguousarray(mask, dtype=bool)
-        if open_size > 1:
-            mask = open_silhouette(mask, open_size)
+        mask = open_silhouette(mask, open_size)
         width = min(int(working_width), camera.width)
         height = max(1, int(round(camera.height * width / camera.width)))
         work = working_camera(camera, width, height)
@@ -428,15 +427,11 @@ def outline_offset(silhouette: np.ndarray, pose: np.ndarray, camera: Camera, sta
     inclusive, default: the whole image) and the body's own box count. NaN when the body is
     not in view.
     """
-    from .render import project_silhouette
-
     body = project_silhouette(pose, camera, stature)
     rows, cols = np.flatnonzero(body.any(axis=1)), np.flatnonzero(body.any(axis=0))
     if len(rows) == 0:
         return float("nan")
-    mask = np.ascontiguousarray(silhouette, dtype=bool)
-    if open_size > 1:
-        mask = open_silhouette(mask, open_size)
+    mask = open_silhouette(silhouette, open_size)
     x0, y0, x1, y1 = (0, 0, camera.width - 1, camera.height - 1) if box is None else box
     x0, y0 = max(0, min(x0, cols[0]) - 4), max(0, min(y0, rows[0]) - 4)
     x1, y1 = min(camera.width, max(x1, cols[-1]) + 5), min(camera.height, max(y1, rows[-1]) + 5)
@@ -447,9 +442,13 @@ def outline_offset(silhouette: np.ndarray, pose: np.ndarray, camera: Camera, sta
 
 
 def open_silhouette(mask: np.ndarray, size: int) -> np.ndarray:
-    """Morphological opening of ``mask`` ``(H, W)`` bool with a ``size`` × ``size`` square,
-    which takes off spurs and thin trails; the mask as it is when the opening would remove
-    more than half of it (a person so small or thin that the opening would erase them)."""
+    """Morphological opening of ``mask`` ``(H, W)`` with a ``size`` × ``size`` square, which
+    takes off spurs and thin trails → ``(H, W)`` contiguous bool; the mask as it is when
+    ``size`` is 0 or 1, or when the opening would remove more than half of it (a person so
+    small or thin that the opening would erase them)."""
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    if size <= 1:
+        return mask
     opened = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, np.ones((size, size), np.uint8)).view(bool)
     if 2 * np.count_nonzero(opened) < np.count_nonzero(mask):
         return mask
