@@ -19,10 +19,10 @@ import struct
 
 import numpy as np
 
+from .skeleton import N_JOINTS
 from .vision.camera import Camera
 
-_N_JOINTS = 14
-_RESULT_SIZE = _N_JOINTS * 3 + 2 + 3  # pose, root, heading, state, confidence
+_RESULT_SIZE = N_JOINTS * 3 + 2 + 3  # pose, root, heading, state, confidence
 
 
 class TrackerProcessError(RuntimeError):
@@ -50,8 +50,8 @@ def _decode_setup(message: bytes):
 
 def _result_vector(result) -> np.ndarray:
     vector = np.full(_RESULT_SIZE, np.nan)
-    vector[: _N_JOINTS * 3] = np.asarray(result.pose, float).reshape(-1)
-    vector[_N_JOINTS * 3: _N_JOINTS * 3 + 2] = np.asarray(result.root, float)
+    vector[: N_JOINTS * 3] = np.asarray(result.pose, float).reshape(-1)
+    vector[N_JOINTS * 3: N_JOINTS * 3 + 2] = np.asarray(result.root, float)
     vector[-3] = float(result.heading)
     vector[-2] = -1 if result.state is None else int(result.state)
     vector[-1] = float(result.confidence)
@@ -90,8 +90,8 @@ class TrackResultView:
     __slots__ = ("pose", "root", "heading", "state", "confidence")
 
     def __init__(self, vector: np.ndarray):
-        self.pose = vector[: _N_JOINTS * 3].reshape(_N_JOINTS, 3)
-        self.root = vector[_N_JOINTS * 3: _N_JOINTS * 3 + 2]
+        self.pose = vector[: N_JOINTS * 3].reshape(N_JOINTS, 3)
+        self.root = vector[N_JOINTS * 3: N_JOINTS * 3 + 2]
         self.heading = float(vector[-3])
         state = int(vector[-2]) if np.isfinite(vector[-2]) else -1
         self.state = None if state < 0 else state

@@ -650,9 +650,11 @@ class HorprasertSubtractor(BackgroundSubtractor):
         """``(α̂, ĈD)`` of one ``(H, W, 3)`` uint8 frame, each ``(H, W)`` float32 (not divided by
         the frame's noise scale, :meth:`noise_scale`)."""
         alpha, cd_hat, _ = self._measure(self._checked(frame))
-        alpha -= 1.0
-        alpha *= self._inv_alpha_rms
-        return alpha, cd_hat
+        return self._alpha_hat(alpha), cd_hat
+
+    def _alpha_hat(self, alpha: np.ndarray) -> np.ndarray:
+        """The normalised brightness distortion ``α̂ = (α − 1) / a``, ``(H, W)`` float32."""
+        return (alpha - 1.0) * self._inv_alpha_rms
 
     def noise_scale(self, frame: np.ndarray) -> float:
         """``k`` of one ``(H, W, 3)`` uint8 frame: how much noisier its background is than the
@@ -690,7 +692,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         neighbours = cv2.boxFilter(foreground.view(np.uint8), **box)
         # Shadow and highlight pixels are changes too (a shirt of the wall's colour, darker):
         # a weak detection beside them is part of a patchy person, not noise at an outline.
-        alpha_hat = (alpha - 1.0) * self._inv_alpha_rms
+        alpha_hat = self._alpha_hat(alpha)
         changed = ~foreground & ((alpha_hat <= self.tau_alpha1_ * scale) | (alpha_hat >= self.tau_alpha2_ * scale))
         changed_neighbours = cv2.boxFilter(changed.view(np.uint8), **box)
         # The box counts the pixel itself: < 5 is fewer than 4 of the 8 neighbours.
@@ -720,7 +722,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         # the band ±τ_α at the rate 1 − r; the sum over n pixels is Gamma(n / 2, 2 φ).
         tau_alpha = max(-self.tau_alpha1_, self.tau_alpha2_)
         phi = tau_alpha**2 / (2.0 * special.gammaincinv(0.5, r))
-        brightness = (alpha - 1.0) * self._inv_alpha_rms * np.float32(1.0 / scale)
+        brightness = self._alpha_hat(alpha) * np.float32(1.0 / scale)
         np.square(brightness, out=brightness)
 
         def judge(labels: np.ndarray, area: np.ndarray) -> np.ndarray:
@@ -749,7 +751,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         :data:`FOREGROUND`, :data:`BACKGROUND`, :data:`SHADOW`, :data:`HIGHLIGHT` (no clean-up)."""
         alpha, cd_hat, scale = self._measure(self._checked(frame))
         foreground = self._foreground(alpha, cd_hat, scale)
-        alpha_hat = (alpha - 1.0) * self._inv_alpha_rms
+        alpha_hat = self._alpha_hat(alpha)
         labels = np.full(alpha.shape, HIGHLIGHT, np.uint8)
         np.copyto(labels, SHADOW, where=alpha_hat < 0)
         np.copyto(labels, BACKGROUND, where=(alpha_hat > self.tau_alpha1_ * scale) & (alpha_hat < self.tau_alpha2_ * scale))
