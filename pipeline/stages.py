@@ -349,7 +349,7 @@ def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOpt
     """
     import cv2
 
-    from .vision.background import AUTO_BACKGROUND_SAMPLES, estimate_background
+    from .vision.background import auto_background_step, estimate_background
 
     subtractor = make_subtractor(method)
     if options.background_image is not None:
@@ -364,7 +364,7 @@ def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOpt
     if options.background_frames is not None:
         return subtractor.fit(list(video_io.read_frames(video_path, max_frames=options.background_frames, size=size)))
     info = video_io.probe(video_path)
-    step = max(1, -(-info.frames // AUTO_BACKGROUND_SAMPLES))  # ceil: at most about that many samples
+    step = auto_background_step(info.frames)
     frames = [f for i, f in enumerate(video_io.read_frames(video_path, size=size, strict=False)) if i % step == 0]
     if len(frames) < 2:
         raise InputError(video_path, f"needs at least 2 frames to learn the background from, sampled {len(frames)}")

@@ -70,6 +70,14 @@ def _command(sub, name: str, target: str, help: str) -> argparse.ArgumentParser:
     return parser
 
 
+def _video_source_arguments(p: argparse.ArgumentParser, verb: str) -> None:
+    """Where the background is learnt from, and how much of the video to ``verb``."""
+    p.add_argument("--background-frames", type=_positive_int, default=None,
+                   help="learn the background from the first N frames (default: found automatically in frames sampled across the video)")
+    p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
+    p.add_argument("--max-frames", type=_positive_int, default=None, help=f"{verb} only the first N frames")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vfriend", description="Virtual Friend: a virtual partner who reacts to a real person in video.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -119,10 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", default=None, help="camera.json (default: the documented default camera)")
     p.add_argument("--layers", type=_positive_int, default=10)
     p.add_argument("--particles", type=_positive_int, default=256)
-    p.add_argument("--background-frames", type=_positive_int, default=None,
-                   help="learn the background from the first N frames (default: found automatically in frames sampled across the video)")
-    p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
-    p.add_argument("--max-frames", type=_positive_int, default=None, help="track only the first N frames")
+    _video_source_arguments(p, "track")
     p.add_argument("--calibrate", action="store_true", help="estimate the camera from the people in the video first (see vfriend calibrate)")
     p.add_argument("--stature", type=float, default=1.7, help="with --calibrate: the people's assumed height, metres (default 1.7)")
     p.add_argument("--estimate-size", action="store_true", help="estimate the person's size from the silhouettes instead of using the model's")
@@ -134,10 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
                  "estimate the camera (height, pitch, field of view) from people walking and standing in a video")
     p.add_argument("video")
     p.add_argument("--stature", type=float, default=1.7, help="the people's assumed height, metres (default 1.7)")
-    p.add_argument("--background-frames", type=_positive_int, default=None,
-                   help="learn the background from the first N frames (default: found automatically in frames sampled across the video)")
-    p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
-    p.add_argument("--max-frames", type=_positive_int, default=None, help="look at only the first N frames")
+    _video_source_arguments(p, "look at")
     p.add_argument("--out", required=True, help="output camera.json")
 
     # --- evaluation -------------------------------------------------------------------------
@@ -178,10 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lag", type=_non_negative_int, default=10)
     p.add_argument("--layers", type=_positive_int, default=10)
     p.add_argument("--particles", type=_positive_int, default=256)
-    p.add_argument("--background-frames", type=_positive_int, default=None,
-                   help="learn the background from the first N frames (default: found automatically in frames sampled across the video)")
-    p.add_argument("--background-clip", default=None, help="learn the background from a separate video of the empty scene")
-    p.add_argument("--max-frames", type=_positive_int, default=None, help="process only the first N frames")
+    _video_source_arguments(p, "process")
     p.add_argument("--overlay-skeleton", action="store_true", help="draw the tracked person's skeleton too")
     p.add_argument("--smooth", type=_non_negative_int, default=12, metavar="N",
                    help="stream the person with root and heading smoothed over N frames before and min(N, lag) after (default 12; 0: off)")

@@ -904,6 +904,12 @@ def mask_scores(predicted: np.ndarray, truth: np.ndarray) -> dict[str, float]:
 AUTO_BACKGROUND_SAMPLES = 150
 
 
+def auto_background_step(n_frames: int) -> int:
+    """Every how many frames of a video of ``n_frames`` to sample for :func:`estimate_background`:
+    at most about :data:`AUTO_BACKGROUND_SAMPLES` samples, spread across the whole video."""
+    return max(1, -(-int(n_frames) // AUTO_BACKGROUND_SAMPLES))
+
+
 @dataclass
 class BackgroundEstimate:
     """What :func:`estimate_background` found.

@@ -201,7 +201,7 @@ def real_video_report(path: Path, frame_step: int = 2) -> tuple[dict, dict]:
     the module docstring); every ``frame_step``-th frame is run, in order."""
     from pipeline.stages import processing_size
     from pipeline.vision import video as video_io
-    from pipeline.vision.background import AUTO_BACKGROUND_SAMPLES, estimate_background
+    from pipeline.vision.background import auto_background_step, estimate_background
 
     info = video_io.probe(path)
     size = processing_size(info.width, info.height, 320)
@@ -212,7 +212,7 @@ def real_video_report(path: Path, frame_step: int = 2) -> tuple[dict, dict]:
     person = np.convolve(empty, np.ones(2 * ONE_BY_ONE_MARGIN + 1), "same") == 0
     truth = _pseudo_truth(frames, empty, person, step=3 * frame_step)
 
-    sampled = frames[::max(1, -(-len(frames) // AUTO_BACKGROUND_SAMPLES))]
+    sampled = frames[::auto_background_step(len(frames))]
     median = np.median(sampled, axis=0).astype(np.float32)  # the automatic background before estimate_background
     far = np.abs(sampled.astype(np.float32) - median).max(axis=-1, keepdims=True) > 25
     backgrounds = {
