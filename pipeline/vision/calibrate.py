@@ -43,7 +43,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import InputError
-from .camera import Camera, look_at
+from .camera import Camera, focal_from_fov, fov_from_focal, look_at
 
 #: Default assumed stature of the people seen, metres.
 DEFAULT_STATURE = 1.70
@@ -173,14 +173,6 @@ def predicted_top(bottom: np.ndarray, h: float, pitch: float, f: float, cy: floa
     return cy + f * ((h - stature) * c - z * s) / depth
 
 
-def _fov(f: float, width: int) -> float:
-    return math.degrees(2.0 * math.atan(0.5 * width / f))
-
-
-def _focal(fov_deg: float, width: int) -> float:
-    return 0.5 * width / math.tan(math.radians(fov_deg) / 2.0)
-
-
 def camera_from(width: int, height: int, camera_height: float, pitch: float, focal: float,
                 origin: np.ndarray | None = None) -> Camera:
     """The camera ``camera_height`` metres above the floor, pitched down by ``pitch`` radians,
@@ -234,15 +226,15 @@ def fit_camera(spans: SilhouetteSpans, width: int, height: int, stature: float =
         data = (predicted_top(bottom, h, pitch, f, cy, statures) - top) / size / relative_sigma
         parts = [data, scale / stature_sd]
         if fov_prior:
-            parts.append([(_fov(f, width) - prior_mean) / prior_sd])
+            parts.append([(fov_from_focal(f, width) - prior_mean) / prior_sd])
         return np.concatenate(parts)
 
-    lower = np.concatenate([[0.2, math.radians(-30.0), math.log(_focal(170.0, width))], np.full(n_people, -0.5)])
-    upper = np.concatenate([[20.0, math.radians(80.0), math.log(_focal(5.0, width))], np.full(n_people, 0.5)])
+    lower = np.concatenate([[0.2, math.radians(-30.0), math.log(focal_from_fov(170.0, width))], np.full(n_people, -0.5)])
+    upper = np.concatenate([[20.0, math.radians(80.0), math.log(focal_from_fov(5.0, width))], np.full(n_people, 0.5)])
     best = None
     for h0 in (1.2, 2.0, 3.5):
         for pitch0 in (0.0, 15.0, 35.0):
-            start = np.concatenate([[h0, math.radians(pitch0), math.log(_focal(prior_mean, width))], np.zeros(n_people)])
+            start = np.concatenate([[h0, math.radians(pitch0), math.log(focal_from_fov(prior_mean, width))], np.zeros(n_people)])
             fit = least_squares(residuals, start, bounds=(lower, upper), loss="soft_l1", f_scale=1.0)
             if best is None or fit.cost < best.cost:
                 best = fit
@@ -260,7 +252,7 @@ def fit_camera(spans: SilhouetteSpans, width: int, height: int, stature: float =
         ridge = 1e-12 * max(float(np.trace(information)), 1e-12) * np.eye(len(best.x))
         variance = np.diag(np.linalg.inv(information + ridge))[:3]
         sd_h, sd_pitch, sd_log_f = np.sqrt(np.clip(variance, 0.0, 1e4))
-        return float(sd_h), math.degrees(sd_pitch), abs(_fov(f * math.exp(-sd_log_f), width) - _fov(f, width))
+        return float(sd_h), math.degrees(sd_pitch), abs(fov_from_focal(f * math.exp(-sd_log_f), width) - fov_from_focal(f, width))
 
     sd_h, sd_pitch, sd_fov = sds(fov_prior=True)
     data_sd_fov = sds(fov_prior=False)[2]
@@ -271,7 +263,7 @@ def fit_camera(spans: SilhouetteSpans, width: int, height: int, stature: float =
     camera = camera_from(width, height, h, pitch, f, origin=np.median(feet[:, [0, 2]], axis=0))
     relative = (predicted_top(bottom, h, pitch, f, cy, statures[person]) - top) / size
     report = {
-        "height_m": round(h, 3), "pitch_deg": round(math.degrees(pitch), 2), "fov_deg": round(_fov(f, width), 2),
+        "height_m": round(h, 3), "pitch_deg": round(math.degrees(pitch), 2), "fov_deg": round(fov_from_focal(f, width), 2),
         "focal_px": round(f, 2), "frames_used": len(spans), "frames_seen": int(spans.n_frames),
         "people": n_people, "statures": [round(float(v), 3) for v in statures], "stature": float(stature),
         "residual_median": round(float(np.median(np.abs(relative))), 4),

@@ -34,6 +34,16 @@ DEFAULT_TARGET = (0.0, 1.0, 0.0)
 DEFAULT_FOV_DEG = 60.0
 
 
+def focal_from_fov(fov_deg: float, width: int) -> float:
+    """Focal length, pixels, of a pinhole ``width`` pixels wide with a horizontal field of view of ``fov_deg``."""
+    return 0.5 * width / math.tan(math.radians(fov_deg) / 2.0)
+
+
+def fov_from_focal(focal: float, width: int) -> float:
+    """Horizontal field of view, degrees, of a pinhole ``width`` pixels wide with focal length ``focal`` pixels."""
+    return math.degrees(2.0 * math.atan(0.5 * width / focal))
+
+
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 1.0, 0.0])) -> np.ndarray:
     """World→camera rotation ``(3, 3)`` for a camera at ``eye`` looking at ``target`` (OpenCV axes)."""
     forward = np.asarray(target, float) - np.asarray(eye, float)
@@ -73,7 +83,7 @@ class Camera:
     def default(cls, width: int = 320, height: int = 240, fov_deg: float = DEFAULT_FOV_DEG,
                 eye=DEFAULT_EYE, target=DEFAULT_TARGET) -> "Camera":
         """The documented default camera for an image of ``width`` × ``height`` pixels."""
-        f = 0.5 * width / math.tan(math.radians(fov_deg) / 2)
+        f = focal_from_fov(fov_deg, width)
         rotation = look_at(np.asarray(eye, float), np.asarray(target, float))
         translation = -rotation @ np.asarray(eye, float)
         return cls(width, height, f, f, width / 2, height / 2, rotation, translation)
