@@ -183,7 +183,7 @@ def run_demo() -> dict:
         subtractor = fit_background(scenario.video, (camera.width, camera.height), options)
         silhouettes = [subtractor.apply(frame) for frame in video_io.read_frames(scenario.video, size=(camera.width, camera.height))]
     truth = scenario.take.a.positions
-    stature = float(bundle.info["stature"]["mean"])
+    stature = bundle.stature
     runs = {}
     for _ in range(REPEATS):
         for name, settings in (("before", BEFORE), ("after", {}), ("estimated_size", {"scale": None})):

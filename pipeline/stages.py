@@ -377,8 +377,7 @@ def make_tracker(bundle, camera: Camera, options: PipelineOptions):
     from .tracker_process import ProcessTracker
     from .vision.apf import AnnealedParticleFilter
 
-    stature = float((bundle.info.get("stature") or {}).get("mean") or 1.75)
-    settings = dict(stature=stature, n_layers=options.layers, n_particles=options.particles, random_state=options.seed,
+    settings = dict(stature=bundle.stature or 1.75, n_layers=options.layers, n_particles=options.particles, random_state=options.seed,
                     scale=None if options.estimate_size else 1.0)
     if options.tracker_process:
         return ProcessTracker(bundle.pca_a, bundle.hmm, camera, **settings)
@@ -402,14 +401,13 @@ def _build(video_path: Path, bundle, out_dir: Path, options: PipelineOptions, st
     size = processing_size(info.width, info.height, options.process_width)
     camera = load_camera(options.camera, size)
     subtractor = fit_background(video_path, size, options)
-    stature = (bundle.info.get("stature") or {}).get("mean")
     tracker = TrackerStage(make_tracker(bundle, camera, options))
     poses = PoseOutput(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
     stages = [
         BackgroundStage(subtractor),
         tracker,
         TrellisStage(bundle, options.lag, poses, smooth_frames=options.smooth_frames),
-        RenderStage(camera, skeleton.height(bundle.b_poses), options.overlay_skeleton, a_stature=stature),
+        RenderStage(camera, skeleton.height(bundle.b_poses), options.overlay_skeleton, a_stature=bundle.stature),
         EncodeSink(out_dir, info.fps, size),
     ]
     return info, size, stages, tracker, poses

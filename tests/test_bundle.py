@@ -87,6 +87,7 @@ def test_a_frames_are_body_frame_poses(bundle, takes):
 def test_placement_and_stature_facts(bundle, takes):
     stature = bundle.info["stature"]
     np.testing.assert_allclose(stature["per_take"], [skeleton.height(t.a.positions) for t in takes])
+    assert bundle.stature == pytest.approx(np.mean(stature["per_take"]))
     forward, _ = bundle.info["b_root_offset"]
     assert 0.4 < forward < 1.5  # the partner stands in front of A
     assert abs(abs(bundle.info["b_heading_offset"]) - np.pi) < 0.5  # facing A

@@ -190,6 +190,13 @@ class ModelBundle:
     def n_states(self) -> int:
         return int(self.hmm.n_states)
 
+    @property
+    def stature(self) -> float | None:
+        """Person A's mean stature over the training takes, metres (``info["stature"]["mean"]``;
+        None for joint sets without head and ankles)."""
+        mean = (self.info.get("stature") or {}).get("mean")
+        return None if mean is None else float(mean)
+
     # ------------------------------------------------------------------ features
 
     def a_coefficients(self, a_local: np.ndarray) -> np.ndarray:
