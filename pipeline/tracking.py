@@ -171,8 +171,9 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     bundle : a :class:`~pipeline.models.bundle.ModelBundle` for the canonical 14-vertex body.
     options : :class:`pipeline.stages.PipelineOptions`: ``camera`` (a JSON path), ``layers``,
         ``particles``, ``seed``, ``process_width``, ``max_frames`` and the background source
-        (``background_frames``, ``background_clip``, ``background_image``; none of them: a
-        robust median over the whole video).
+        (``background_frames``, ``background_clip``, ``background_image``; none of them: the
+        empty scene found automatically in frames sampled across the video, see
+        :func:`pipeline.stages.fit_background`).
     camera : a :class:`Camera` to use instead of ``options.camera`` (rescaled to the
         processing size).
 

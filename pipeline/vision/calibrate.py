@@ -309,7 +309,8 @@ def calibrate_video(video_path: str | Path, stature: float = DEFAULT_STATURE, ba
 
     Silhouettes come from the pipeline's background subtraction
     (:func:`pipeline.stages.fit_background`: the first ``background_frames`` frames, a
-    ``background_clip`` of the empty scene, or by default a robust median over the video) at
+    ``background_clip`` of the empty scene, or by default the empty scene found automatically
+    in frames sampled across the video) at
     the pipeline's processing size; the camera is fitted there and returned at the video's
     own size (``camera.json`` as ``vfriend run --camera`` reads it). Returns ``(camera, report)``
     (:func:`fit_camera`'s report, plus ``video``).
