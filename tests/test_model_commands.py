@@ -127,6 +127,9 @@ def test_eval_generation_argument_errors(takes_file, capsys):
     assert main(["eval", "generation", "--data", str(takes_file), "--test", str(takes_file),
                  "--folds", "leave-one-pair-out"]) == 2
     assert "--folds" in capsys.readouterr().err
+    # The training file named again as the test data: refused, not scored on what it trained on.
+    assert main(["eval", "generation", "--data", str(takes_file), "--test", str(takes_file)]) == 2
+    assert "is the training data itself" in capsys.readouterr().err
 
 
 @pytest.mark.slow

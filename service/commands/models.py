@@ -113,6 +113,11 @@ def generate(args) -> int:
     return 0
 
 
+def _same_files(paths: list[str], others: list[str]) -> bool:
+    """Whether two lists of data paths name the same files or folders."""
+    return {Path(p).resolve() for p in paths} == {Path(p).resolve() for p in others}
+
+
 def eval_generation(args) -> int:
     """Train on ``--data`` and test on ``--test`` (or cross-validate); print one JSON report."""
     from pipeline.generation import cross_validate, evaluate_generation
@@ -123,18 +128,23 @@ def eval_generation(args) -> int:
         data = load_data(args.data, pairs=args.train_pairs, seed=args.seed)
         result = cross_validate(data, folds=args.folds, seed=args.seed, n_states=args.states)
     else:
-        train_takes = load_data(args.data, pairs=args.train_pairs, seed=args.seed)
         test_paths = args.test if args.test is not None else args.data
         synthesised = any(str(p).startswith(SYNTH_PREFIX) for p in test_paths)
         if not synthesised and args.test is None and args.test_pairs is None:
             raise InputError("--test", "give test data (--test PATH or --test-pairs), or --folds leave-one-pair-out")
-        test_takes = load_data(test_paths, pairs=args.test_pairs, seed=args.seed + TEST_SEED_OFFSET)
-        if args.test is None and not synthesised:
+        # Testing on the training files (synthesised tests are drawn with other seeds) needs
+        # held-out pairs, whether the test data was left out or named again.
+        if not synthesised and _same_files(test_paths, args.data):
+            if args.test_pairs is None:
+                raise InputError("--test", "is the training data itself; test on other files, on held-out pairs "
+                                           "(--train-pairs and --test-pairs), or use --folds leave-one-pair-out")
             if args.train_pairs is None:
                 raise InputError("--train-pairs", "with the test pairs taken from the training data, say which pairs train")
             overlap = sorted(set(args.train_pairs) & set(args.test_pairs))
             if overlap:
                 raise InputError("--test-pairs", f"pairs {overlap} are also training pairs; test on held-out pairs")
+        train_takes = load_data(args.data, pairs=args.train_pairs, seed=args.seed)
+        test_takes = load_data(test_paths, pairs=args.test_pairs, seed=args.seed + TEST_SEED_OFFSET)
         result = evaluate_generation(train_takes, test_takes, seed=args.seed, n_states=args.states)
         result["parameters"].update(data=args.data, test=test_paths, train_pairs=args.train_pairs,
                                     test_pairs=args.test_pairs)
