@@ -25,7 +25,7 @@ and a 20-state HMM trained on takes 0–2. Rendering and training are not timed.
 ``demo`` — what ``vfriend demo`` tracks: the held-out handshake take of
 ``pipeline.scenario.render_scenario`` (320×240 video of a procedural room, soft shadow, sensor
 noise, mp4), silhouettes by Horprasert learnt from the clip of the empty room
-(``pipeline.stages.fit_background``, as the pipeline does), the demo's model
+(``pipeline.stream.stages.fit_background``, as the pipeline does), the demo's model
 (``train_demo_model``), tracked with the defaults (``after``) and with the three changes of
 this work switched off (``before``: ``opening=0`` no silhouette opening, ``margin=0`` no
 silhouette margin, ``mode_separation=2π`` no heading contests, ``walk_prior=0`` no
@@ -172,7 +172,7 @@ def world_errors(poses: np.ndarray, truth: np.ndarray, camera: Camera) -> dict:
 def run_demo() -> dict:
     """The demo's take through Horprasert, tracked before and after (see the module docstring)."""
     from pipeline.scenario import render_scenario, train_demo_model
-    from pipeline.stages import PipelineOptions, fit_background
+    from pipeline.stream.stages import PipelineOptions, fit_background
     from pipeline.vision import video as video_io
 
     bundle = train_demo_model("handshake")

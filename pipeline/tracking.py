@@ -6,7 +6,7 @@ The shared harness of ``vfriend track``, ``vfriend eval tracking``, their tests 
   binary silhouettes and gathers its results into a :class:`TrackedSequence` (poses, roots,
   headings, states, confidences, and the tracker's own time);
 - :func:`track_video` does the whole job for a video file: the processing size, camera,
-  background model and tracker exactly as the streaming pipeline (:mod:`pipeline.stages`)
+  background model and tracker exactly as the streaming pipeline (:mod:`pipeline.stream.stages`)
   builds them, then background subtraction and the tracker frame by frame;
 - :func:`choose_motion` picks the motion to render from any data source (as
   ``vfriend render-actor`` does), at the model's frame rate, with synthesised takes of a
@@ -169,18 +169,18 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     ----------
     video_path : the video (one person at a time, static camera).
     bundle : a :class:`~pipeline.models.bundle.ModelBundle` for the canonical 14-vertex body.
-    options : :class:`pipeline.stages.PipelineOptions`: ``camera`` (a JSON path), ``layers``,
+    options : :class:`pipeline.stream.stages.PipelineOptions`: ``camera`` (a JSON path), ``layers``,
         ``particles``, ``seed``, ``process_width``, ``max_frames`` and the background source
         (``background_frames``, ``background_clip``, ``background_image``; none of them: the
         empty scene found automatically in frames sampled across the video, see
-        :func:`pipeline.stages.fit_background`).
+        :func:`pipeline.stream.stages.fit_background`).
     camera : a :class:`Camera` to use instead of ``options.camera`` (rescaled to the
         processing size).
 
     Returns the :class:`TrackedSequence`, its camera at the video's own size (the tracker works
     at the processing size, ``options.process_width`` wide; poses are world metres either way).
     """
-    from . import stages
+    from .stream import stages
     from .vision import video as video_io
 
     options = options or stages.PipelineOptions()
@@ -200,12 +200,12 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
 def smooth_track(tracked: TrackedSequence, half_window: int = 12, lead: int | None = None) -> TrackedSequence:
     """The track with its floor position and heading smoothed by local straight lines over the
     tracked frames from ``half_window`` before each to ``lead`` after it (None: ``half_window``,
-    offline), body-frame poses, states and confidences kept (:mod:`pipeline.smoothing`).
+    offline), body-frame poses, states and confidences kept (:mod:`pipeline.stream.smoothing`).
 
     Returns a new :class:`TrackedSequence` (``half_window`` 0: a copy).
     """
     from .models import features
-    from .smoothing import check_window, smooth_poses
+    from .stream.smoothing import check_window, smooth_poses
 
     lead = check_window(half_window, lead)
     ok = tracked.tracked
@@ -218,11 +218,11 @@ def smooth_track(tracked: TrackedSequence, half_window: int = 12, lead: int | No
 
 
 def _tracker(bundle, camera: Camera, options, **overrides):
-    """The pipeline's tracker (:func:`pipeline.stages.make_tracker`), in this process: frames
+    """The pipeline's tracker (:func:`pipeline.stream.stages.make_tracker`), in this process: frames
     are tracked one after another here, so a child process would only add its messaging."""
     from dataclasses import replace
 
-    from .stages import make_tracker
+    from .stream.stages import make_tracker
 
     return make_tracker(bundle, camera, replace(options, tracker_process=False), **overrides)
 
@@ -373,7 +373,7 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
     ``smooth_lead`` and the unsmoothed ``mpjpe_mm_online``),
     ``scale`` (the tracker's person size at the end: 1 unless estimated).
     """
-    from .stages import PipelineOptions, check_bundle
+    from .stream.stages import PipelineOptions, check_bundle
     from .vision.background import make_subtractor, mask_scores
 
     check_bundle(bundle)
@@ -433,13 +433,13 @@ def tracking_sheet(video_path: str | Path, tracked: TrackedSequence, indices, co
     """A contact sheet of tracked poses drawn over their frames: ``(rows · h, columns · width, 3)`` uint8 BGR.
 
     ``indices``: the frame numbers to show (in order). Each panel is the frame resized to
-    ``width`` pixels wide with the pose's 16 segments (:func:`pipeline.stages.draw_skeleton`,
+    ``width`` pixels wide with the pose's 16 segments (:func:`pipeline.stream.stages.draw_skeleton`,
     through ``tracked.camera`` rescaled to the panel) and the frame number and confidence
     written in its corner; a frame where no one was tracked shows no skeleton.
     """
     import cv2
 
-    from .stages import draw_skeleton
+    from .stream.stages import draw_skeleton
     from .vision import video as video_io
 
     indices = [int(i) for i in indices]

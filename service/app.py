@@ -471,7 +471,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDep):
         """The pose stream file: msgpack records back to back (the last one the summary), or JSON with
         ``Accept: application/json``. While a job runs it holds the frames done so far."""
-        from pipeline.posestream import read_pose_stream
+        from pipeline.stream.posestream import read_pose_stream
 
         job = await _job_or_404(store, job_id)
         path = jobs.job_dir(job_id) / "poses.msgpack"
@@ -556,7 +556,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         model_id = params.get("model", "synth-handshake")
         try:
             bundle = await asyncio.to_thread(registry.load, model_id)
-            from pipeline.stages import check_bundle
+            from pipeline.stream.stages import check_bundle
 
             check_bundle(bundle)
         except UnknownModel as exc:

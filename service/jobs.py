@@ -6,11 +6,11 @@ States: ``queued`` → ``running`` → ``done`` | ``failed`` | ``cancelled``. A 
 
 - At most ``settings.concurrency`` jobs run at once; the others wait in order (at most
   ``settings.max_queued``; beyond, :class:`QueueFull`).
-- Each running job's :func:`pipeline.stages.run_pipeline` runs on **its own event loop in its
+- Each running job's :func:`pipeline.stream.stages.run_pipeline` runs on **its own event loop in its
   own thread**: its set-up (probing the video, learning the background from frames across the
   whole video, building the tracker) and its stages never hold up the service's loop, which
   keeps answering health checks and feeding WebSockets. Records reach the service's loop
-  through a :class:`pipeline.posestream.PoseStream` bound to it.
+  through a :class:`pipeline.stream.posestream.PoseStream` bound to it.
 - A failing job records its error; it never affects another job or the server.
 - Cancelling (``DELETE``) stops the pipeline, waits for its stages to close, removes the
   job's files and leaves the job ``cancelled``.
@@ -30,8 +30,8 @@ from collections.abc import AsyncIterator, Callable, Coroutine
 from pathlib import Path
 
 from pipeline.errors import InputError
-from pipeline.graph import StageError
-from pipeline.posestream import PoseStream, read_pose_stream
+from pipeline.stream.graph import StageError
+from pipeline.stream.posestream import PoseStream, read_pose_stream
 
 from .registry import ModelNotReady, ModelRegistry, UnknownModel
 from .settings import Settings
@@ -245,7 +245,7 @@ class JobManager:
         return progress
 
     async def _run(self, job_id: str) -> None:
-        from pipeline.stages import PipelineOptions, run_pipeline
+        from pipeline.stream.stages import PipelineOptions, run_pipeline
 
         job = self.store.job(job_id)
         directory = self.job_dir(job_id)

@@ -135,7 +135,7 @@ def test_world_position_and_heading_on_the_demo_video(tmp_path):
     # silhouette opening, margin and heading contests: 140-320 mm, root 12-28 cm too near,
     # heading within 20 degrees in 20-80 % of frames (depending on the background subtraction).
     from pipeline.scenario import render_scenario, train_demo_model
-    from pipeline.stages import PipelineOptions, fit_background
+    from pipeline.stream.stages import PipelineOptions, fit_background
     from pipeline.vision import video as video_io
 
     bundle = train_demo_model("handshake")

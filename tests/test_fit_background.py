@@ -1,4 +1,4 @@
-"""pipeline.stages.fit_background on small synthetic videos: the automatic background of a
+"""pipeline.stream.stages.fit_background on small synthetic videos: the automatic background of a
 clip in which people stand in one place for most of the time, the first-N-frames background
 under a camera that re-balances its exposure later, and bad input."""
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.stages import PipelineOptions, fit_background
+from pipeline.stream.stages import PipelineOptions, fit_background
 from pipeline.vision.background import HorprasertSubtractor, mask_scores
 from pipeline.vision.video import VideoWriter
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from pipeline.graph import Stage, StageError, run_graph, run_sequential
+from pipeline.stream.graph import Stage, StageError, run_graph, run_sequential
 
 
 @dataclass

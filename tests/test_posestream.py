@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.posestream import PoseStream, PoseStreamWriter, frame_record, read_pose_stream
+from pipeline.stream.posestream import PoseStream, PoseStreamWriter, frame_record, read_pose_stream
 
 
 def record(i):

@@ -1,4 +1,4 @@
-"""pipeline/smoothing.py: the streaming smoother equals the whole-sequence one."""
+"""pipeline/stream/smoothing.py: the streaming smoother equals the whole-sequence one."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from pipeline import skeleton
 from pipeline.errors import InputError
 from pipeline.models import features
-from pipeline.smoothing import StreamingSmoother, smooth_poses
+from pipeline.stream.smoothing import StreamingSmoother, smooth_poses
 
 
 def _jittered_walk(n: int = 50, seed: int = 0):

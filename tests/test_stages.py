@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.graph import StageError
+from pipeline.stream.graph import StageError
 from pipeline.mocap.synth import synthesize
 from pipeline.models import features
 from pipeline.models.bundle import train_model
-from pipeline.posestream import PoseStream, read_pose_stream
-from pipeline.smoothing import smooth_poses
-from pipeline.stages import QUEUE_SIZE, EncodeSink, PipelineOptions, TrackerStage, processing_size, run_pipeline
+from pipeline.stream.posestream import PoseStream, read_pose_stream
+from pipeline.stream.smoothing import smooth_poses
+from pipeline.stream.stages import QUEUE_SIZE, EncodeSink, PipelineOptions, TrackerStage, processing_size, run_pipeline
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import render_actor
 from pipeline.vision.video import VideoWriter, probe, read_frames
@@ -261,7 +261,7 @@ def test_a_model_for_another_joint_set_is_refused(clip, tmp_path):
 
 def test_the_friend_hides_behind_the_real_person_when_farther():
     from pipeline import skeleton
-    from pipeline.stages import Frame, RenderStage
+    from pipeline.stream.stages import Frame, RenderStage
     from pipeline.vision.render import project_silhouette
 
     camera = Camera.default(160, 120)

@@ -5,7 +5,7 @@ import pytest
 
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import train_model
-from pipeline.tracker_process import ProcessTracker, TrackerProcessError
+from pipeline.stream.tracker_process import ProcessTracker, TrackerProcessError
 from pipeline.vision.apf import AnnealedParticleFilter
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette

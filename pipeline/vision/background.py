@@ -930,7 +930,7 @@ def mask_scores(predicted: np.ndarray, truth: np.ndarray) -> dict[str, float]:
 
 # --- the empty scene from a video with people in it -----------------------------------------
 
-#: Frames :func:`pipeline.stages.fit_background` samples across a video for
+#: Frames :func:`pipeline.stream.stages.fit_background` samples across a video for
 #: :func:`estimate_background` (enough that the shortest empty stretch of the real recording,
 #: 2.5 s of 139 s, gives 3 samples).
 AUTO_BACKGROUND_SAMPLES = 150

@@ -331,14 +331,14 @@ def calibrate_video(video_path: str | Path, stature: float = DEFAULT_STATURE, ba
     """The camera of a video of people walking and standing in an otherwise static scene.
 
     Silhouettes come from the pipeline's background subtraction
-    (:func:`pipeline.stages.fit_background`: the first ``background_frames`` frames, a
+    (:func:`pipeline.stream.stages.fit_background`: the first ``background_frames`` frames, a
     ``background_clip`` of the empty scene, or by default the empty scene found automatically
     in frames sampled across the video) at
     the pipeline's processing size; the camera is fitted there and returned at the video's
     own size (``camera.json`` as ``vfriend run --camera`` reads it). Returns ``(camera, report)``
     (:func:`fit_camera`'s report, plus ``video``).
     """
-    from .. import stages
+    from ..stream import stages
     from . import video as video_io
 
     video_path = Path(video_path)

@@ -202,7 +202,7 @@ def _pseudo_truth(frames: np.ndarray, empty: np.ndarray, person: np.ndarray, ste
 def real_video_report(path: Path, frame_step: int = 2) -> tuple[dict, dict]:
     """``({background: {variant: scores}}, parameters)`` on one-by-one-person-detection.mp4 (see
     the module docstring); every ``frame_step``-th frame is run, in order."""
-    from pipeline.stages import processing_size
+    from pipeline.stream.stages import processing_size
     from pipeline.vision import video as video_io
     from pipeline.vision.background import auto_background_step, estimate_background
 

@@ -48,7 +48,7 @@ def _load_bundle(path: str):
 
 
 def run(args) -> int:
-    from pipeline.stages import PipelineOptions, run_pipeline
+    from pipeline.stream.stages import PipelineOptions, run_pipeline
     from pipeline.vision.video import probe
 
     bundle = _load_bundle(args.model)
@@ -71,9 +71,9 @@ def run(args) -> int:
 def demo(args) -> int:
     """Synthesise four takes, train, render a held-out take of person A, run the pipeline, measure."""
     from pipeline import evaluate
-    from pipeline.posestream import read_pose_stream
+    from pipeline.stream.posestream import read_pose_stream
     from pipeline.scenario import TRAIN_SEED, render_scenario, train_demo_model
-    from pipeline.stages import PipelineOptions, run_pipeline
+    from pipeline.stream.stages import PipelineOptions, run_pipeline
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

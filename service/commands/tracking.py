@@ -22,7 +22,7 @@ from pipeline.errors import InputError
 
 def _load_bundle(path: str):
     from pipeline.models.bundle import ModelBundle
-    from pipeline.stages import check_bundle
+    from pipeline.stream.stages import check_bundle
 
     bundle = ModelBundle.load(path)
     try:
@@ -42,7 +42,7 @@ def _check_output(path: str) -> Path:
 
 
 def track(args) -> int:
-    from pipeline.stages import PipelineOptions
+    from pipeline.stream.stages import PipelineOptions
     from pipeline.tracking import smooth_track, track_video
     from pipeline.vision.camera import Camera
     from pipeline.vision.video import probe

@@ -20,8 +20,8 @@ from collections import deque
 
 import numpy as np
 
-from .errors import InputError
-from .models import features
+from ..errors import InputError
+from ..models import features
 
 
 def check_window(half_window: int, lead: int | None) -> int:

@@ -19,8 +19,8 @@ import struct
 
 import numpy as np
 
-from .skeleton import N_JOINTS
-from .vision.camera import Camera
+from ..skeleton import N_JOINTS
+from ..vision.camera import Camera
 
 _RESULT_SIZE = N_JOINTS * 3 + 2 + 3  # pose, root, heading, state, confidence
 
@@ -38,8 +38,8 @@ def _encode_setup(pca, hmm, camera: Camera, settings: dict) -> bytes:
 
 
 def _decode_setup(message: bytes):
-    from .models.hmm import GaussianHMM
-    from .models.pca import PCA
+    from ..models.hmm import GaussianHMM
+    from ..models.pca import PCA
 
     (length,) = struct.unpack("<I", message[:4])
     header = json.loads(message[4:4 + length])
@@ -60,7 +60,7 @@ def _result_vector(result) -> np.ndarray:
 
 def _serve(connection) -> None:
     """The child's loop: set-up message, then one silhouette in, one result out, until b""."""
-    from .vision.apf import AnnealedParticleFilter
+    from ..vision.apf import AnnealedParticleFilter
 
     try:
         pca, hmm, camera, settings = _decode_setup(connection.recv_bytes())

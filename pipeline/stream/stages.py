@@ -2,8 +2,8 @@
 
     frame ingest → background subtraction → APF tracker → online trellis (fixed lag) → renderer → sinks
 
-Each stage is a :class:`pipeline.graph.Stage` working on one :class:`Frame` at a time; the
-graph (:func:`pipeline.graph.run_graph`) runs them concurrently on worker threads joined by
+Each stage is a :class:`pipeline.stream.graph.Stage` working on one :class:`Frame` at a time; the
+graph (:func:`pipeline.stream.graph.run_graph`) runs them concurrently on worker threads joined by
 bounded queues. :func:`run_pipeline` wires them for one video and one model bundle and
 writes ``friend.mp4``, ``friend.webm``, ``poses.msgpack`` and ``summary.json``.
 """
@@ -20,15 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import skeleton
-from .errors import InputError
+from .. import skeleton
+from ..errors import InputError
 from .graph import Stage, StageStats, run_graph
-from .models import features
+from ..models import features
 from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
 from .smoothing import StreamingSmoother
-from .vision import video as video_io
-from .vision.background import make_subtractor
-from .vision.camera import Camera
+from ..vision import video as video_io
+from ..vision.background import make_subtractor
+from ..vision.camera import Camera
 
 #: Queue capacity between two stages: small, so the friend never lags far behind the input.
 QUEUE_SIZE = 2
@@ -88,7 +88,7 @@ class PipelineOptions:
         size; off by default (it helps a person of another size, hurts some walks: see
         docs/tracking.md).
     max_frames : process only the first N frames (None: the whole video).
-    tracker_process : run the tracker in a process of its own (:mod:`pipeline.tracker_process`)
+    tracker_process : run the tracker in a process of its own (:mod:`pipeline.stream.tracker_process`)
         so it has a core to itself instead of sharing the GIL with the other stages.
     """
 
@@ -161,7 +161,7 @@ class TrellisStage(Stage):
     While a frame waits for its friend, the frames after it are tracked: with
     ``smooth_frames`` > 0 and a lag, the tracked person's root and heading are smoothed over
     ``smooth_frames`` frames before it and ``min(lag, smooth_frames)`` after it
-    (:class:`pipeline.smoothing.StreamingSmoother`) when it leaves, at no extra delay. The
+    (:class:`pipeline.stream.smoothing.StreamingSmoother`) when it leaves, at no extra delay. The
     friend is generated from the tracker's own poses as they arrive, and moved along the floor
     with the person's smoothed root (it stands where it stood relative to the person).
     """
@@ -250,7 +250,7 @@ class RenderStage(Stage):
 
     def __init__(self, camera: Camera, stature: float | None, overlay_skeleton: bool = False,
                  a_stature: float | None = None):
-        from .vision.render import BodyColours
+        from ..vision.render import BodyColours
 
         self.camera = camera
         self.stature = stature  # the friend's
@@ -261,7 +261,7 @@ class RenderStage(Stage):
     def _person_depth(self, frame: Frame) -> np.ndarray | None:
         """Depth of the real person over their silhouette: the tracked body's surface where its
         model covers the silhouette, the tracked pelvis depth on the rest of it."""
-        from .vision.render import body_depth
+        from ..vision.render import body_depth
 
         if frame.silhouette is None or frame.a_pose is None or not np.isfinite(frame.a_pose).all():
             return None
@@ -271,7 +271,7 @@ class RenderStage(Stage):
         return np.where(frame.silhouette, depth, np.float32(np.inf)).astype(np.float32)
 
     def process(self, frame: Frame) -> list[Frame]:
-        from .vision.render import render_body, soft_shadow
+        from ..vision.render import render_body, soft_shadow
 
         image = frame.image
         if frame.b_pose is not None and np.isfinite(frame.b_pose).all():
@@ -349,7 +349,7 @@ def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOpt
     """
     import cv2
 
-    from .vision.background import auto_background_step, estimate_background
+    from ..vision.background import auto_background_step, estimate_background
 
     subtractor = make_subtractor(method)
     if options.background_image is not None:
@@ -376,7 +376,7 @@ def make_tracker(bundle, camera: Camera, options: PipelineOptions, **overrides):
     (in a child process when ``options.tracker_process``); ``overrides``: its keyword arguments
     beyond what the options set (e.g. a fixed ``scale``)."""
     from .tracker_process import ProcessTracker
-    from .vision.apf import AnnealedParticleFilter
+    from ..vision.apf import AnnealedParticleFilter
 
     settings = dict(stature=bundle.stature or 1.75, n_layers=options.layers, n_particles=options.particles, random_state=options.seed,
                     scale=None if options.estimate_size else 1.0)

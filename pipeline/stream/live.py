@@ -13,8 +13,8 @@ import numpy as np
 
 from .posestream import frame_record
 from .stages import BackgroundStage, Frame, PipelineOptions, TrackerStage, TrellisStage, check_bundle, make_tracker
-from .vision.background import make_subtractor
-from .vision.camera import Camera
+from ..vision.background import make_subtractor
+from ..vision.camera import Camera
 
 
 class LiveSession:

@@ -24,7 +24,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 
 def pose_to_list(pose: np.ndarray | None) -> list | None:
