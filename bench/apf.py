@@ -23,7 +23,7 @@ and a 20-state HMM trained on takes 0–2. Rendering and training are not timed.
 - ``mpjpe_mm``: mean per-joint position error of the fast run against the rendered truth.
 
 ``demo`` — what ``vfriend demo`` tracks: the held-out handshake take of
-``pipeline.scenario.render_scenario`` (320×240 video of a procedural room, soft shadow, sensor
+``pipeline.evaluation.scenario.render_scenario`` (320×240 video of a procedural room, soft shadow, sensor
 noise, mp4), silhouettes by Horprasert learnt from the clip of the empty room
 (``pipeline.stream.stages.fit_background``, as the pipeline does), the demo's model
 (``train_demo_model``), tracked with the defaults (``after``) and with the three changes of
@@ -58,7 +58,8 @@ import numpy as np
 # bench/pipeline.py would shadow the pipeline package.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline import evaluate, skeleton  # noqa: E402
+from pipeline.evaluation import metrics as evaluate  # noqa: E402
+from pipeline import skeleton  # noqa: E402
 from pipeline.mocap.synth import synthesize  # noqa: E402
 from pipeline.models import features  # noqa: E402
 from pipeline.models.hmm import GaussianHMM  # noqa: E402
@@ -171,7 +172,7 @@ def world_errors(poses: np.ndarray, truth: np.ndarray, camera: Camera) -> dict:
 
 def run_demo() -> dict:
     """The demo's take through Horprasert, tracked before and after (see the module docstring)."""
-    from pipeline.scenario import render_scenario, train_demo_model
+    from pipeline.evaluation.scenario import render_scenario, train_demo_model
     from pipeline.stream.stages import PipelineOptions, fit_background
     from pipeline.vision import video as video_io
 

@@ -27,7 +27,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.stream.graph import run_sequential  # noqa: E402
-from pipeline.scenario import render_scenario, train_demo_model  # noqa: E402
+from pipeline.evaluation.scenario import render_scenario, train_demo_model  # noqa: E402
 from pipeline.stream.stages import PipelineOptions, _build, _frames, run_pipeline  # noqa: E402
 
 

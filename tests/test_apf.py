@@ -134,7 +134,7 @@ def test_world_position_and_heading_on_the_demo_video(tmp_path):
     # of a room (shadow, sensor noise), Horprasert silhouettes, the demo's model. Before the
     # silhouette opening, margin and heading contests: 140-320 mm, root 12-28 cm too near,
     # heading within 20 degrees in 20-80 % of frames (depending on the background subtraction).
-    from pipeline.scenario import render_scenario, train_demo_model
+    from pipeline.evaluation.scenario import render_scenario, train_demo_model
     from pipeline.stream.stages import PipelineOptions, fit_background
     from pipeline.vision import video as video_io
 

@@ -10,7 +10,7 @@ import pytest
 
 from pipeline import skeleton
 from pipeline.errors import InputError
-from pipeline.evaluate import mpjpe
+from pipeline.evaluation.metrics import mpjpe
 from pipeline.mocap.synth import synthesize
 from pipeline.models import features
 from pipeline.models.bundle import FORMAT, VERSION, ModelBundle, TrainingParameters, smooth_heading, train_model

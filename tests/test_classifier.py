@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.mocap.synth import ACTIONS, synthesize
-from pipeline.models.classifier import ActionClassifier
+from pipeline.evaluation.classifier import ActionClassifier
 
 
 @pytest.fixture(scope="module")

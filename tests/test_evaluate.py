@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from pipeline import evaluate, skeleton
+from pipeline.evaluation import metrics as evaluate
+from pipeline import skeleton
 
 
 def test_mpjpe_and_pck_on_known_offsets():

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from pipeline import evaluate, skeleton
+from pipeline.evaluation import metrics as evaluate
+from pipeline import skeleton
 from pipeline.errors import InputError
 from pipeline.mocap import synth
 

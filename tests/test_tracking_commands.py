@@ -1,5 +1,5 @@
 """``vfriend track``, ``vfriend eval tracking`` and ``vfriend calibrate`` through service.cli.main,
-and the harness behind them (pipeline/tracking.py)."""
+and the harness behind them (pipeline/stream/offline.py, pipeline/evaluation/tracking.py)."""
 
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ from pipeline.models.bundle import train_model
 from pipeline.motion import Interaction, Motion
 from pipeline.models import features
 from pipeline.models.bundle import ModelBundle
-from pipeline.tracking import (TrackedSequence, choose_motion, evaluate_tracking, render_for_tracking, smooth_track,
-                               tracking_errors, tracking_sheet)
+from pipeline.evaluation.tracking import choose_motion, evaluate_tracking, render_for_tracking, tracking_errors
+from pipeline.stream.offline import TrackedSequence, smooth_track, tracking_sheet
 from pipeline.vision.calibrate import camera_from
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import render_frames

@@ -9,7 +9,7 @@ its body-frame pose is kept. A frame's result needs the ``lead`` frames after it
 is free (``lead = half_window``), a stream can give it ``lead`` frames late. A causal fit
 (``lead = 0``) lags the person and is worse than none (docs/tracking.md).
 
-- :func:`smooth_poses` — a whole sequence at once (``pipeline.tracking.smooth_track``).
+- :func:`smooth_poses` — a whole sequence at once (``pipeline.stream.offline.smooth_track``).
 - :class:`StreamingSmoother` — the same, frame by frame, for a stream that decides each frame
   ``lead`` or more frames after it arrived (the pipeline's trellis stage, which waits ``lag``).
 """

@@ -10,7 +10,7 @@ import numpy as np
 
 from pipeline import skeleton
 from pipeline.errors import InputError
-from pipeline.evaluate import bone_length_cv
+from pipeline.evaluation.metrics import bone_length_cv
 from pipeline.motion import Interaction, Motion
 
 #: Most clips drawn on one contact sheet (one row each).
@@ -84,7 +84,7 @@ def sheet(args) -> int:
     import cv2
 
     from pipeline.mocap.sources import load_clips
-    from pipeline.sheet import contact_sheet
+    from pipeline.evaluation.sheet import contact_sheet
 
     out = Path(args.out)
     if out.suffix.lower() != ".png":

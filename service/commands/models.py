@@ -134,7 +134,7 @@ def _same_files(paths: list[str], others: list[str]) -> bool:
 
 def eval_generation(args) -> int:
     """Train on ``--data`` and test on ``--test`` (or cross-validate); print one JSON report."""
-    from pipeline.generation import cross_validate, evaluate_generation
+    from pipeline.evaluation.generation import cross_validate, evaluate_generation
 
     if args.folds is not None:
         if args.test is not None or args.test_pairs is not None:

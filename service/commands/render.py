@@ -30,8 +30,8 @@ from pipeline.vision.video import VideoWriter
 
 def _choose_motion(paths: list[str], take: int, person: str) -> Motion:
     """The motion of ``person`` (A or B) in take ``take`` of the data at ``paths``
-    (:func:`pipeline.tracking.choose_motion`, shared with ``vfriend eval tracking``)."""
-    from pipeline.tracking import choose_motion
+    (:func:`pipeline.evaluation.tracking.choose_motion`, shared with ``vfriend eval tracking``)."""
+    from pipeline.evaluation.tracking import choose_motion
 
     return choose_motion(paths, person=person, take=take)[0]
 

@@ -70,9 +70,9 @@ def run(args) -> int:
 
 def demo(args) -> int:
     """Synthesise four takes, train, render a held-out take of person A, run the pipeline, measure."""
-    from pipeline import evaluate
+    from pipeline.evaluation import metrics as evaluate
     from pipeline.stream.posestream import read_pose_stream
-    from pipeline.scenario import TRAIN_SEED, render_scenario, train_demo_model
+    from pipeline.evaluation.scenario import TRAIN_SEED, render_scenario, train_demo_model
     from pipeline.stream.stages import PipelineOptions, run_pipeline
 
     out = Path(args.out)

@@ -1,11 +1,11 @@
 """``vfriend track``, ``vfriend eval tracking`` and ``vfriend calibrate``: the tracker on its own.
 
 - ``track``: background subtraction and the annealed particle filter over a video, as the
-  pipeline runs them, writing ``POSES.npz`` (:meth:`pipeline.tracking.TrackedSequence.save`)
+  pipeline runs them, writing ``POSES.npz`` (:meth:`pipeline.stream.offline.TrackedSequence.save`)
   and printing a one-line JSON summary.
 - ``eval tracking``: renders a motion through the default camera onto a procedural room,
   tracks it and prints its 3D error against the rendered truth
-  (:func:`pipeline.tracking.evaluate_tracking`). Synthesised motion (``synth:ACTION``) is
+  (:func:`pipeline.evaluation.tracking.evaluate_tracking`). Synthesised motion (``synth:ACTION``) is
   drawn with seed ``--seed`` + :data:`service.commands.models.TEST_SEED_OFFSET`, so a model
   trained on ``--data synth:ACTION`` (seed 0) is tested on takes it did not see.
 - ``calibrate``: the camera of a video from the silhouettes of the people in it
@@ -43,7 +43,7 @@ def _check_output(path: str) -> Path:
 
 def track(args) -> int:
     from pipeline.stream.stages import PipelineOptions
-    from pipeline.tracking import smooth_track, track_video
+    from pipeline.stream.offline import smooth_track, track_video
     from pipeline.vision.camera import Camera
     from pipeline.vision.video import probe
 
@@ -96,7 +96,7 @@ def _write_sheet(video: str, tracked, frames: list[int] | None, path: Path) -> s
     import cv2
     import numpy as np
 
-    from pipeline.tracking import tracking_sheet
+    from pipeline.stream.offline import tracking_sheet
 
     if frames is None:
         frames = np.linspace(0, tracked.frames - 1, min(8, tracked.frames)).round().astype(int).tolist()
@@ -106,7 +106,7 @@ def _write_sheet(video: str, tracked, frames: list[int] | None, path: Path) -> s
 
 
 def eval_tracking(args) -> int:
-    from pipeline.tracking import choose_motion, evaluate_tracking
+    from pipeline.evaluation.tracking import choose_motion, evaluate_tracking
 
     from .models import TEST_SEED_OFFSET
 

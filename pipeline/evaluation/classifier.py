@@ -39,9 +39,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..motion import Interaction
-from . import features
-from .hmm import GaussianHMM
-from .pca import PCA
+from ..models import features
+from ..models.hmm import GaussianHMM
+from ..models.pca import PCA
 
 
 class ActionClassifier:

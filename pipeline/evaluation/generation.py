@@ -7,14 +7,14 @@ action, and compared with the take's real B:
   averaged over all frames (takes weighted by their length);
 - ``contact_error_mm`` — for contact actions (:data:`CONTACT_ACTIONS`), the hand-to-hand
   distance at the moment of contact, generated minus real, mm, averaged over takes. The moment
-  of contact of each pair is where its hands come closest (:func:`pipeline.evaluate.contact_frame`),
+  of contact of each pair is where its hands come closest (:func:`pipeline.evaluation.metrics.contact_frame`),
   so the figure says whether the friend's hand reaches A's as the real partner's did: positive
   is a hand that stops short ("floating"), negative one that goes through. ``contact_abs_error_mm``
   is the mean of its absolute value. ``None`` where no take is of a contact action;
 - ``jerk_ratio`` — mean jerk of the generated B over mean jerk of the real B (1 is as smooth
   as real, above 1 is "wobbly");
 - ``recognised`` — the fraction of takes whose ``(A, generated B)`` an
-  :class:`~pipeline.models.classifier.ActionClassifier` trained on the real training pairs
+  :class:`~pipeline.evaluation.classifier.ActionClassifier` trained on the real training pairs
   labels with the take's action; ``real.recognised`` is the same for ``(A, real B)``. ``None``
   when the training data holds a single action (nothing to tell it from).
 
@@ -35,11 +35,11 @@ from dataclasses import asdict
 
 import numpy as np
 
-from .errors import InputError
-from .evaluate import contact_frame, hand_distance, jerk, mpjpe
-from .models.bundle import ModelBundle, TrainingParameters, train_model
-from .models.classifier import ActionClassifier
-from .motion import Interaction
+from ..errors import InputError
+from .metrics import contact_frame, hand_distance, jerk, mpjpe
+from ..models.bundle import ModelBundle, TrainingParameters, train_model
+from .classifier import ActionClassifier
+from ..motion import Interaction
 
 #: Actions whose partners touch: hand-to-hand contact is measured for these.
 CONTACT_ACTIONS = ("handshake", "push", "pull", "shaking", "rocket", "parachute")

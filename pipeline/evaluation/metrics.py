@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import skeleton
+from .. import skeleton
 
 
 def mpjpe(predicted: np.ndarray, truth: np.ndarray) -> float:

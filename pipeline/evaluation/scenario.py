@@ -14,13 +14,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .mocap.synth import synthesize
-from .models.bundle import ModelBundle, train_model
-from .motion import Interaction
-from .vision.camera import Camera
-from .vision.render import render_actor
-from .vision.scene import apply_sensor_effects
-from .vision.video import VideoWriter
+from ..mocap.synth import synthesize
+from ..models.bundle import ModelBundle, train_model
+from ..motion import Interaction
+from ..vision.camera import Camera
+from ..vision.render import render_actor
+from ..vision.scene import apply_sensor_effects
+from ..vision.video import VideoWriter
 
 #: Seeds of the scenario: training takes and the held-out take are drawn apart.
 TRAIN_SEED = 0

@@ -15,9 +15,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from . import skeleton
-from .models.features import heading, root_position
-from .motion import Interaction, Motion
+from .. import skeleton
+from ..models.features import heading, root_position
+from ..motion import Interaction, Motion
 
 COLOURS = {"A": (0, 140, 255), "B": (230, 120, 20)}  # BGR: orange, blue
 BACKGROUND = (250, 250, 250)
