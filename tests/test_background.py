@@ -329,7 +329,7 @@ def test_wallflower_camouflage_f1(shared_data):
 
 
 def test_eval_scores_every_method_on_a_sequence(scene):
-    from service.commands.background import Sequence, evaluate
+    from pipeline.evaluation.background import Sequence, evaluate
 
     training, tests = scene
     frames = np.stack([frame for frame, _, _ in tests])
@@ -346,7 +346,7 @@ def test_eval_scores_every_method_on_a_sequence(scene):
 
 
 def test_wallflower_sequence_follows_the_protocol(shared_data):
-    from service.commands.background import wallflower_sequence
+    from pipeline.evaluation.background import wallflower_sequence
 
     sequence = wallflower_sequence(shared_data / "video" / "wallflower-camouflage")
     assert sequence.background.shape == (200, 120, 160, 3) and len(sequence.frames) == 52
@@ -383,7 +383,7 @@ def test_eval_background_command(capsys, shared_data):
 
 @pytest.mark.slow
 def test_shadow_class_is_what_keeps_the_rendered_shadow_out():
-    from service.commands.background import rendered_shadows_sequence
+    from pipeline.evaluation.background import rendered_shadows_sequence
 
     sequence = rendered_shadows_sequence()
     model = HorprasertSubtractor().fit(sequence.background)
