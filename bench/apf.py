@@ -25,7 +25,7 @@ and a 20-state HMM trained on takes 0–2. Rendering and training are not timed.
 ``demo`` — what ``vfriend demo`` tracks: the held-out handshake take of
 ``pipeline.evaluation.scenario.render_scenario`` (320×240 video of a procedural room, soft shadow, sensor
 noise, mp4), silhouettes by Horprasert learnt from the clip of the empty room
-(``pipeline.stream.stages.fit_background``, as the pipeline does), the demo's model
+(``pipeline.vision.video_background.fit_background``, as the pipeline does), the demo's model
 (``train_demo_model``), tracked with the defaults (``after``) and with the three changes of
 this work switched off (``before``: ``opening=0`` no silhouette opening, ``margin=0`` no
 silhouette margin, ``mode_separation=2π`` no heading contests, ``walk_prior=0`` no
@@ -173,15 +173,14 @@ def world_errors(poses: np.ndarray, truth: np.ndarray, camera: Camera) -> dict:
 def run_demo() -> dict:
     """The demo's take through Horprasert, tracked before and after (see the module docstring)."""
     from pipeline.evaluation.scenario import render_scenario, train_demo_model
-    from pipeline.stream.stages import PipelineOptions, fit_background
+    from pipeline.vision.video_background import fit_background
     from pipeline.vision import video as video_io
 
     bundle = train_demo_model("handshake")
     with tempfile.TemporaryDirectory() as folder:
         scenario = render_scenario("handshake", folder)
         camera = Camera.load(scenario.camera)
-        options = PipelineOptions(camera=str(scenario.camera), background_clip=str(scenario.background_clip))
-        subtractor = fit_background(scenario.video, (camera.width, camera.height), options)
+        subtractor = fit_background(scenario.video, (camera.width, camera.height), background_clip=scenario.background_clip)
         silhouettes = [subtractor.apply(frame) for frame in video_io.read_frames(scenario.video, size=(camera.width, camera.height))]
     truth = scenario.take.a.positions
     stature = bundle.stature

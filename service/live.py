@@ -95,7 +95,8 @@ class _Session:
     def process(self, message: bytes) -> dict:
         """One client message → the reply's pose fields (blocking). Raises :class:`BadFrame`."""
         from pipeline.stream.live import LiveSession
-        from pipeline.stream.stages import PipelineOptions, processing_size
+        from pipeline.stream.stages import PipelineOptions
+        from pipeline.vision.video import processing_size
         from pipeline.vision.camera import Camera
 
         image, client_t = decode_frame(message)

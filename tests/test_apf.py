@@ -135,14 +135,13 @@ def test_world_position_and_heading_on_the_demo_video(tmp_path):
     # silhouette opening, margin and heading contests: 140-320 mm, root 12-28 cm too near,
     # heading within 20 degrees in 20-80 % of frames (depending on the background subtraction).
     from pipeline.evaluation.scenario import render_scenario, train_demo_model
-    from pipeline.stream.stages import PipelineOptions, fit_background
+    from pipeline.vision.video_background import fit_background
     from pipeline.vision import video as video_io
 
     bundle = train_demo_model("handshake")
     scenario = render_scenario("handshake", tmp_path)
     camera = Camera.load(scenario.camera)
-    options = PipelineOptions(camera=str(scenario.camera), background_clip=str(scenario.background_clip))
-    subtractor = fit_background(scenario.video, (camera.width, camera.height), options)
+    subtractor = fit_background(scenario.video, (camera.width, camera.height), background_clip=scenario.background_clip)
     silhouettes = [subtractor.apply(f) for f in video_io.read_frames(scenario.video, size=(camera.width, camera.height))]
     tracker = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, float(bundle.info["stature"]["mean"]), random_state=0)
     results = tracker.track(silhouettes)

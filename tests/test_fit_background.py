@@ -1,4 +1,4 @@
-"""pipeline.stream.stages.fit_background on small synthetic videos: the automatic background of a
+"""pipeline.vision.video_background.fit_background on small synthetic videos: the automatic background of a
 clip in which people stand in one place for most of the time, the first-N-frames background
 under a camera that re-balances its exposure later, and bad input."""
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.stream.stages import PipelineOptions, fit_background
+from pipeline.vision.video_background import fit_background
 from pipeline.vision.background import HorprasertSubtractor, mask_scores
 from pipeline.vision.video import VideoWriter
 
@@ -67,7 +67,7 @@ def test_automatic_background_has_no_ghost_of_the_standing_people(tmp_path):
     path = tmp_path / "clip.mp4"
     masks = _write_clip(path)
     frames = _decoded(path)
-    subtractor = fit_background(path, (WIDTH, HEIGHT), PipelineOptions())
+    subtractor = fit_background(path, (WIDTH, HEIGHT))
     for t in EMPTY:
         assert np.mean(subtractor.apply(frames[t])) < 0.01, f"frame {t} is empty"
     for t in (15, 40, 50):
@@ -86,7 +86,7 @@ def test_first_frames_background_survives_a_white_balance_change(tmp_path):
     path = tmp_path / "clip.mp4"
     _write_clip(path, exposure_change_from=30)
     frames = _decoded(path)
-    subtractor = fit_background(path, (WIDTH, HEIGHT), PipelineOptions(background_frames=8))
+    subtractor = fit_background(path, (WIDTH, HEIGHT), background_frames=8)
     for t in (30, 32, 56, 59):  # empty, after the change
         assert np.mean(subtractor.apply(frames[t])) < 0.01
     plain = HorprasertSubtractor(compensate_exposure=False, adapt_noise=False).fit(frames[:8])
@@ -98,13 +98,13 @@ def test_background_image_and_errors(tmp_path):
     _write_clip(path)
     image = tmp_path / "room.png"
     cv2.imwrite(str(image), _room().astype(np.uint8))
-    subtractor = fit_background(path, (WIDTH, HEIGHT), PipelineOptions(background_image=str(image)))
+    subtractor = fit_background(path, (WIDTH, HEIGHT), background_image=str(image))
     assert np.mean(subtractor.apply(_decoded(path)[0])) < 0.02
     (tmp_path / "not-an-image.png").write_text("no")
     with pytest.raises(InputError, match="not an image"):
-        fit_background(path, (WIDTH, HEIGHT), PipelineOptions(background_image=str(tmp_path / "not-an-image.png")))
+        fit_background(path, (WIDTH, HEIGHT), background_image=str(tmp_path / "not-an-image.png"))
     single = tmp_path / "single.mp4"
     with VideoWriter(single, 10.0, (WIDTH, HEIGHT)) as video:
         video.write(_room().astype(np.uint8))
     with pytest.raises(InputError, match="at least 2 frames"):
-        fit_background(single, (WIDTH, HEIGHT), PipelineOptions())
+        fit_background(single, (WIDTH, HEIGHT))

@@ -20,10 +20,10 @@ from pipeline.models import features
 from pipeline.models.bundle import train_model
 from pipeline.stream.posestream import PoseStream, read_pose_stream
 from pipeline.stream.smoothing import smooth_poses
-from pipeline.stream.stages import QUEUE_SIZE, EncodeSink, PipelineOptions, TrackerStage, processing_size, run_pipeline
+from pipeline.stream.stages import QUEUE_SIZE, EncodeSink, PipelineOptions, TrackerStage, run_pipeline
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import render_actor
-from pipeline.vision.video import VideoWriter, probe, read_frames
+from pipeline.vision.video import VideoWriter, probe, processing_size, read_frames
 
 FRAMES = 24
 SIZE = (160, 120)

@@ -48,7 +48,6 @@ import numpy as np
 
 from ..errors import InputError
 from ..mocap.synth import synthesize
-from ..stream.stages import processing_size
 from ..vision import video as video_io
 from ..vision.background import METHODS, auto_background_step, estimate_background, fit_exposure, make_subtractor
 from ..vision.camera import Camera
@@ -197,7 +196,7 @@ def real_video_report(path: Path, frame_step: int = 2) -> tuple[dict, dict]:
     """``({background: {variant: scores}}, parameters)`` on one-by-one-person-detection.mp4 (see
     the module docstring); every ``frame_step``-th frame is run, in order."""
     info = video_io.probe(path)
-    size = processing_size(info.width, info.height, 320)
+    size = video_io.processing_size(info.width, info.height, 320)
     frames = np.stack(list(video_io.read_frames(path, size=size, strict=False)))
     empty = np.zeros(len(frames), bool)
     for first, last in ONE_BY_ONE_EMPTY:

@@ -33,6 +33,7 @@ from ..models import features
 from ..npzfile import read_npz
 from ..vision import video as video_io
 from ..vision.camera import Camera
+from ..vision.video_background import fit_background
 from . import stages
 from .smoothing import check_window, smooth_poses
 
@@ -164,7 +165,7 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
         ``particles``, ``seed``, ``process_width``, ``max_frames`` and the background source
         (``background_frames``, ``background_clip``, ``background_image``; none of them: the
         empty scene found automatically in frames sampled across the video, see
-        :func:`pipeline.stream.stages.fit_background`).
+        :func:`pipeline.vision.video_background.fit_background`).
     camera : a :class:`Camera` to use instead of ``options.camera`` (rescaled to the
         processing size).
 
@@ -175,9 +176,10 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     stages.check_bundle(bundle)
     video_path = Path(video_path)
     info = video_io.probe(video_path)
-    size = stages.processing_size(info.width, info.height, options.process_width)
+    size = video_io.processing_size(info.width, info.height, options.process_width)
     camera = camera.scaled(*size) if camera is not None else stages.load_camera(options.camera, size)
-    subtractor = stages.fit_background(video_path, size, options)
+    subtractor = fit_background(video_path, size, background_frames=options.background_frames,
+                                background_clip=options.background_clip, background_image=options.background_image)
     tracker = in_process_tracker(bundle, camera, options)
     frames = video_io.read_frames(video_path, max_frames=options.max_frames, size=size)
     result = track_silhouettes(tracker, (subtractor.apply(f) for f in frames), info.fps, progress)

@@ -22,13 +22,14 @@ import numpy as np
 
 from .. import skeleton
 from ..errors import InputError
-from .graph import Stage, StageStats, run_graph
 from ..models import features
-from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
-from .smoothing import StreamingSmoother
 from ..vision import video as video_io
 from ..vision.background import make_subtractor
 from ..vision.camera import Camera
+from ..vision.video_background import fit_background
+from .graph import Stage, StageStats, run_graph
+from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
+from .smoothing import StreamingSmoother
 
 #: Queue capacity between two stages: small, so the friend never lags far behind the input.
 QUEUE_SIZE = 2
@@ -319,56 +320,11 @@ class EncodeSink(Stage):
 
 
 # --- wiring ---------------------------------------------------------------------------------
-def processing_size(width: int, height: int, process_width: int) -> tuple[int, int]:
-    """The processing size for a ``width`` × ``height`` video: ``process_width`` wide (never
-    upscaled), aspect kept, both sides even (video encoders need it)."""
-    target = min(int(process_width), width)
-    h = int(round(height * target / width))
-    return target - target % 2, max(2, h - h % 2)
-
-
 def load_camera(path: str | None, size: tuple[int, int]) -> Camera:
     """The camera for the processing size: from a JSON file (rescaled), or the default."""
     if path is None:
         return Camera.default(*size)
     return Camera.load(path).scaled(*size)
-
-
-def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOptions, method: str = "horprasert"):
-    """A fitted background subtractor for the video (see :class:`PipelineOptions`).
-
-    With none of ``background_clip``, ``background_image`` or ``background_frames``, the
-    background is learnt from about :data:`~pipeline.vision.background.AUTO_BACKGROUND_SAMPLES`
-    frames sampled evenly across the whole video by
-    :func:`~pipeline.vision.background.estimate_background`: the frames that show only the
-    room are found as the largest set of mutually agreeing frames (a per-pixel median alone
-    keeps a ghost of people who stood in one place for most of the video), regions where no
-    frame is empty fall back to the median, and the sampled frames — each mapped to one
-    exposure, with pixels unlike the estimated room replaced by it — are what the subtractor
-    learns from, so its spreads hold the real frames' noise.
-    """
-    import cv2
-
-    from ..vision.background import auto_background_step, estimate_background
-
-    subtractor = make_subtractor(method)
-    if options.background_image is not None:
-        image = cv2.imread(str(options.background_image), cv2.IMREAD_COLOR)
-        if image is None:
-            raise InputError(options.background_image, "is not an image OpenCV can read")
-        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        # One clean image has no spread: the subtractor's noise floor stands in for it.
-        return subtractor.fit([image, image])
-    if options.background_clip is not None:
-        return subtractor.fit(list(video_io.read_frames(options.background_clip, size=size, strict=False)))
-    if options.background_frames is not None:
-        return subtractor.fit(list(video_io.read_frames(video_path, max_frames=options.background_frames, size=size)))
-    info = video_io.probe(video_path)
-    step = auto_background_step(info.frames)
-    frames = [f for i, f in enumerate(video_io.read_frames(video_path, size=size, strict=False)) if i % step == 0]
-    if len(frames) < 2:
-        raise InputError(video_path, f"needs at least 2 frames to learn the background from, sampled {len(frames)}")
-    return subtractor.fit(estimate_background(np.stack(frames)).training)
 
 
 def make_tracker(bundle, camera: Camera, options: PipelineOptions, **overrides):
@@ -400,9 +356,10 @@ def _build(video_path: Path, bundle, out_dir: Path, options: PipelineOptions, st
     """The stages for one video (blocking set-up work, see :func:`run_pipeline`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     info = video_io.probe(video_path)
-    size = processing_size(info.width, info.height, options.process_width)
+    size = video_io.processing_size(info.width, info.height, options.process_width)
     camera = load_camera(options.camera, size)
-    subtractor = fit_background(video_path, size, options)
+    subtractor = fit_background(video_path, size, background_frames=options.background_frames,
+                                background_clip=options.background_clip, background_image=options.background_image)
     tracker = TrackerStage(make_tracker(bundle, camera, options))
     poses = PoseOutput(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
     stages = [

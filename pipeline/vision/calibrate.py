@@ -43,7 +43,9 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import InputError
+from . import video as video_io
 from .camera import Camera, focal_from_fov, fov_from_focal, look_at
+from .video_background import fit_background
 
 #: Default assumed stature of the people seen, metres.
 DEFAULT_STATURE = 1.70
@@ -331,22 +333,17 @@ def calibrate_video(video_path: str | Path, stature: float = DEFAULT_STATURE, ba
     """The camera of a video of people walking and standing in an otherwise static scene.
 
     Silhouettes come from the pipeline's background subtraction
-    (:func:`pipeline.stream.stages.fit_background`: the first ``background_frames`` frames, a
+    (:func:`pipeline.vision.video_background.fit_background`: the first ``background_frames`` frames, a
     ``background_clip`` of the empty scene, or by default the empty scene found automatically
     in frames sampled across the video) at
     the pipeline's processing size; the camera is fitted there and returned at the video's
     own size (``camera.json`` as ``vfriend run --camera`` reads it). Returns ``(camera, report)``
     (:func:`fit_camera`'s report, plus ``video``).
     """
-    from ..stream import stages
-    from . import video as video_io
-
     video_path = Path(video_path)
     info = video_io.probe(video_path)
-    size = stages.processing_size(info.width, info.height, process_width)
-    options = stages.PipelineOptions(background_frames=background_frames, background_clip=background_clip,
-                                     process_width=process_width)
-    subtractor = stages.fit_background(video_path, size, options)
+    size = video_io.processing_size(info.width, info.height, process_width)
+    subtractor = fit_background(video_path, size, background_frames=background_frames, background_clip=background_clip)
     frames = video_io.read_frames(video_path, max_frames=max_frames, size=size, strict=False)
     spans = silhouette_spans(subtractor.apply(frame) for frame in frames)
     camera, report = fit_camera(spans, size[0], size[1], stature=stature, fov_prior_deg=fov_prior_deg)

@@ -397,3 +397,11 @@ class VideoWriter:
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+def processing_size(width: int, height: int, process_width: int) -> tuple[int, int]:
+    """The processing size for a ``width`` × ``height`` video: ``process_width`` wide (never
+    upscaled), aspect kept, both sides even (video encoders need it)."""
+    target = min(int(process_width), width)
+    h = int(round(height * target / width))
+    return target - target % 2, max(2, h - h % 2)
