@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .arrays import array_key, get_array
-from .hmm import GaussianHMM, as_frames, check_lengths, floor_covariances, select_n_states
+from .arrays import array_key, as_frames, get_array
+from .hmm import GaussianHMM, check_lengths, floor_covariances, select_n_states
 
 __all__ = ["DualHMM", "select_n_states"]
 

@@ -61,7 +61,7 @@ from scipy.cluster.vq import kmeans2
 from scipy.special import logsumexp
 
 from ..errors import InputError
-from .arrays import array_key, get_array
+from .arrays import array_key, as_frames, get_array
 
 COVARIANCE_TYPES = ("full", "diag")
 INITS = ("random", "kmeans")
@@ -77,20 +77,6 @@ _CHUNK = 2048
 
 
 # -- input checks -----------------------------------------------------------------------------
-
-
-def as_frames(X, name: str = "X", n_dims: int | None = None) -> np.ndarray:
-    """``X`` as a finite float ``(N, D)`` array, or an :class:`InputError` naming ``name``."""
-    X = np.asarray(X, dtype=float)
-    if X.ndim != 2:
-        raise InputError(name, f"expected a 2-D array (frames, dims), got shape {X.shape}")
-    if X.shape[0] < 1:
-        raise InputError(name, "has no frames")
-    if n_dims is not None and X.shape[1] != n_dims:
-        raise InputError(name, f"expected {n_dims} columns (the model's dimension), got {X.shape[1]}")
-    if not np.all(np.isfinite(X)):
-        raise InputError(name, "contains NaN or infinite values")
-    return X
 
 
 def check_lengths(lengths, n_frames: int) -> np.ndarray:

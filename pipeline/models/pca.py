@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .arrays import array_key, get_array
+from .arrays import array_key, as_frames, get_array
 
 
 class PCA:
@@ -45,7 +45,7 @@ class PCA:
             raise InputError("energy", f"must lie in (0, 1], got {self.energy!r}")
         if self.max_components is not None and int(self.max_components) < 1:
             raise InputError("max_components", f"must be at least 1, got {self.max_components!r}")
-        X = _as_frames(X, "X")
+        X = as_frames(X, "X", min_frames=0)
         n_frames, n_dims = X.shape
         if n_frames < 2:
             raise InputError("X", f"needs at least 2 frames to estimate a variance, got {n_frames}")
@@ -76,7 +76,7 @@ class PCA:
 
     def transform(self, X: np.ndarray) -> np.ndarray:
         """Coefficients of ``X`` ``(N, D)`` along the components: ``(N, K)``."""
-        X = _as_frames(X, "X", n_dims=self._fitted().shape[1])
+        X = as_frames(X, "X", n_dims=self._fitted().shape[1], min_frames=0)
         return (X - self.mean_) @ self.components_.T
 
     def fit_transform(self, X: np.ndarray) -> np.ndarray:
@@ -85,7 +85,7 @@ class PCA:
 
     def inverse_transform(self, Z: np.ndarray) -> np.ndarray:
         """Data vectors ``(N, D)`` from coefficients ``Z`` ``(N, K)`` (the projection of the original)."""
-        Z = _as_frames(Z, "Z", n_dims=self._fitted().shape[0])
+        Z = as_frames(Z, "Z", n_dims=self._fitted().shape[0], min_frames=0)
         return Z @ self.components_ + self.mean_
 
     # -- serialisation ------------------------------------------------------------------------
@@ -124,13 +124,3 @@ class PCA:
         return self.components_
 
 
-def _as_frames(X, name: str, n_dims: int | None = None) -> np.ndarray:
-    """``X`` as a finite float ``(N, D)`` array, or an :class:`InputError` naming ``name``."""
-    X = np.asarray(X, dtype=float)
-    if X.ndim != 2:
-        raise InputError(name, f"expected a 2-D array (frames, dims), got shape {X.shape}")
-    if n_dims is not None and X.shape[1] != n_dims:
-        raise InputError(name, f"expected {n_dims} columns, got {X.shape[1]}")
-    if not np.all(np.isfinite(X)):
-        raise InputError(name, "contains NaN or infinite values")
-    return X

@@ -76,22 +76,11 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from ..errors import InputError
+from .arrays import as_frames
 
 METHODS = ("viterbi", "paper")
 
 
-def _matrix(value, name: str, columns: int | None = None) -> np.ndarray:
-    """``value`` as a finite float ``(rows, columns)`` array, or an InputError naming ``name``."""
-    array = np.asarray(value, dtype=float)
-    if array.ndim != 2:
-        raise InputError(name, f"expected a 2-D array (frames, features), got shape {array.shape}")
-    if columns is not None and array.shape[1] != columns:
-        raise InputError(name, f"expected {columns} features a row (as in training), got {array.shape[1]}")
-    if array.shape[0] == 0:
-        raise InputError(name, "expected at least one frame, got none")
-    if not np.all(np.isfinite(array)):
-        raise InputError(name, "contains NaN or infinite values")
-    return array
 
 
 class TrellisGenerator:
@@ -184,8 +173,8 @@ class TrellisGenerator:
             in training but the tracked input is noisy dominate D4: feed PCA-reduced features
             (as the paper does, 95% of the energy) or pass ``cov(A) + the input noise covariance``.
         """
-        a = _matrix(a_frames, "a_frames")
-        b = _matrix(b_frames, "b_frames")
+        a = as_frames(a_frames, "a_frames")
+        b = as_frames(b_frames, "b_frames")
         n = a.shape[0]
         if b.shape[0] != n:
             raise InputError("b_frames", f"expected {n} rows, one per row of a_frames, got {b.shape[0]}")
@@ -215,7 +204,7 @@ class TrellisGenerator:
         if a_covariance is None:
             covariance = np.cov(a, rowvar=False).reshape(a.shape[1], a.shape[1]) if n > 1 else np.eye(a.shape[1])
         else:
-            covariance = _matrix(a_covariance, "a_covariance", columns=a.shape[1])
+            covariance = as_frames(a_covariance, "a_covariance", n_dims=a.shape[1])
             if covariance.shape[0] != a.shape[1]:
                 raise InputError("a_covariance", f"expected shape ({a.shape[1]}, {a.shape[1]}), got {covariance.shape}")
             covariance = 0.5 * (covariance + covariance.T)
@@ -274,7 +263,7 @@ class TrellisGenerator:
         ascending (the K training rows whose A frame is nearest the input).
         """
         self._check_fitted()
-        return self.nearest(self.whiten(_matrix(a_input, "a_input", columns=self.a_frames_.shape[1])))
+        return self.nearest(self.whiten(as_frames(a_input, "a_input", n_dims=self.a_frames_.shape[1])))
 
     def nearest(self, whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`candidates_with_distances` of inputs already :meth:`whiten` -ed: ``(T, Da)`` →
@@ -326,7 +315,7 @@ class TrellisGenerator:
     def path_cost(self, a_input, indices) -> float:
         """The additive cost ``C`` of any path: ``(T, Da)`` input, ``(T,)`` training rows → float."""
         self._check_fitted()
-        a = _matrix(a_input, "a_input", columns=self.a_frames_.shape[1])
+        a = as_frames(a_input, "a_input", n_dims=self.a_frames_.shape[1])
         indices = np.asarray(indices)
         if indices.shape != (a.shape[0],) or not np.issubdtype(indices.dtype, np.integer):
             raise InputError("indices", f"expected {a.shape[0]} integer training rows, got shape {indices.shape}")
@@ -365,7 +354,7 @@ class TrellisGenerator:
         for any stated objective.
         """
         self._check_fitted()
-        a = _matrix(a_input, "a_input", columns=self.a_frames_.shape[1])
+        a = as_frames(a_input, "a_input", n_dims=self.a_frames_.shape[1])
         whitened = self.whiten(a)
         nearest, nearest_d4 = self.nearest(whitened)
         if self.method == "viterbi":
