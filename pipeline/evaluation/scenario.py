@@ -14,18 +14,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..mocap.sources import SYNTH_TAKES, TEST_SEED_OFFSET, TRAIN_SEED
 from ..mocap.synth import synthesize
 from ..models.bundle import ModelBundle, train_model
 from ..motion import Interaction
 from ..vision.camera import Camera
 from ..vision.render import render_actor
-from ..vision.scene import apply_sensor_effects
+from ..vision.scene import empty_room_frames
 from ..vision.video import VideoWriter
 
-#: Seeds of the scenario: training takes and the held-out take are drawn apart.
-TRAIN_SEED = 0
-TEST_SEED = 1000
-BACKGROUND_FRAMES = 30
+#: The scenario's held-out take (its training takes are ``TRAIN_SEED``'s).
+TEST_SEED = TRAIN_SEED + TEST_SEED_OFFSET
 
 
 @dataclass
@@ -40,7 +39,7 @@ class Scenario:
     truth: Path
 
 
-def train_demo_model(action: str, takes: int = 4, seed: int = TRAIN_SEED) -> ModelBundle:
+def train_demo_model(action: str, takes: int = SYNTH_TAKES, seed: int = TRAIN_SEED) -> ModelBundle:
     """The model of ``action`` from ``takes`` synthesised takes."""
     return train_model(synthesize(action, takes=takes, seed=seed), seed=seed, source=f"synth:{action} seed {seed}")
 
@@ -64,8 +63,8 @@ def render_scenario(action: str, folder: str | Path, size: tuple[int, int] = (32
     cv2.imwrite(str(folder / "background.png"), clip.background)
     rng = np.random.default_rng(seed)
     with VideoWriter(folder / "background.mp4", take.fps, size) as writer:
-        for i in range(BACKGROUND_FRAMES):
-            writer.write(apply_sensor_effects(clip.background, -(i + 1) / take.fps, rng))
+        for frame in empty_room_frames(clip.background, take.fps, rng):
+            writer.write(frame)
     camera.save(folder / "camera.json")
     np.savez_compressed(folder / "truth.npz", a=take.a.positions, b=take.b.positions, joints=np.array(take.joints))
     return Scenario(folder, take, folder / "input.mp4", folder / "background.mp4", folder / "camera.json", folder / "truth.npz")

@@ -31,15 +31,9 @@ from ..stream.stages import PipelineOptions, check_bundle
 from ..vision import render
 from ..vision.background import make_subtractor, mask_scores
 from ..vision.camera import Camera
-from ..vision.scene import apply_sensor_effects, procedural_room
+from ..vision.scene import empty_room_frames, procedural_room
 from . import metrics
 
-#: Synthesised test takes use the training seed plus this, so they are takes the model did not see
-#: (the same offset as ``vfriend eval generation``).
-TEST_SEED_OFFSET = 1000
-
-#: Frames of the empty room rendered through the sensor for the background model of an evaluation.
-BACKGROUND_FRAMES = 30
 
 def choose_motion(paths: list[str], person: str | None = None, take: int = 0, fps: float = 30.0,
                   synth_seed: int | None = None) -> tuple[Motion, str]:
@@ -114,14 +108,14 @@ def render_for_tracking(motion: Motion, size: tuple[int, int] = (320, 240), seed
 
     ``camera`` defaults to :meth:`Camera.default` of ``size``; ``seed`` seeds the room and the
     sensor noise. As ``vfriend render-actor`` does (:func:`render.centre_on_floor`,
-    :func:`scene.procedural_room`), plus :data:`BACKGROUND_FRAMES` frames of the empty room.
+    :func:`scene.procedural_room`), plus :func:`~pipeline.vision.scene.empty_room_frames`.
     """
     camera = camera if camera is not None else Camera.default(*size)
     positions, offset = render.centre_on_floor(motion.positions)
     background = procedural_room(camera, seed=seed)
     clip = render.render_actor(positions, camera, background, seed=seed, fps=motion.fps)
     rng = np.random.default_rng(seed + 1)
-    empty = np.stack([apply_sensor_effects(background, -(i + 1) / motion.fps, rng) for i in range(BACKGROUND_FRAMES)])
+    empty = empty_room_frames(background, motion.fps, rng)
     return RenderedTake(clip.frames, clip.masks, clip.poses, empty, camera, motion.fps, offset)
 
 

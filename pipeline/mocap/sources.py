@@ -22,6 +22,15 @@ from . import bvh, hhi, native
 
 SYNTH_PREFIX = "synth:"
 
+#: ``synth:ACTION`` as a data source: this many takes of this seed (what ``vfriend train --data
+#: synth:ACTION`` learns from; the paper trained on four takes an interaction).
+SYNTH_TAKES = 4
+TRAIN_SEED = 0
+
+#: Held-out synthesised takes use the training seed plus this, so no model trained on that seed
+#: has seen them (``vfriend eval generation``, ``vfriend eval tracking``, the demo).
+TEST_SEED_OFFSET = 1000
+
 
 def _synthesize(spec: str, fps: float) -> list[Interaction]:
     action = spec[len(SYNTH_PREFIX):]
@@ -29,7 +38,7 @@ def _synthesize(spec: str, fps: float) -> list[Interaction]:
         raise InputError(spec, "expected synth:ACTION, e.g. synth:handshake")
     from .synth import synthesize  # imported only when asked for
 
-    return synthesize(action, takes=4, seed=0, fps=fps)
+    return synthesize(action, takes=SYNTH_TAKES, seed=TRAIN_SEED, fps=fps)
 
 
 def _groups(paths: list[str]) -> list[list[str]]:

@@ -24,7 +24,6 @@ from .. import skeleton
 from ..errors import InputError
 from ..models import features
 from ..vision import video as video_io
-from ..vision.background import make_subtractor
 from ..vision.camera import Camera
 from ..vision.video_background import fit_background
 from .graph import Stage, StageStats, run_graph

@@ -182,6 +182,17 @@ def lighting_gain(t: float, drift: float) -> float:
     return float(1.0 + drift * wave)
 
 
+#: Frames of the empty room a rendered clip comes with, to learn the background from.
+EMPTY_ROOM_FRAMES = 30
+
+
+def empty_room_frames(background: np.ndarray, fps: float, rng: np.random.Generator,
+                      count: int = EMPTY_ROOM_FRAMES) -> np.ndarray:
+    """The empty room through the sensor at the times just before a clip starts (−1/fps,
+    −2/fps, …), as a camera recording the empty room first would: ``(count, H, W, 3)`` uint8."""
+    return np.stack([apply_sensor_effects(background, -(i + 1) / fps, rng) for i in range(count)])
+
+
 def apply_sensor_effects(frame: np.ndarray, t: float, rng: np.random.Generator, drift: float = 0.03,
                          noise_sigma: float = 2.0) -> np.ndarray:
     """What a camera adds to a rendered frame: ``(H, W, 3)`` uint8 → a new ``(H, W, 3)`` uint8.

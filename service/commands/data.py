@@ -6,11 +6,17 @@ import json
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from pipeline import skeleton
 from pipeline.errors import InputError
 from pipeline.evaluation.metrics import bone_length_cv
+from pipeline.evaluation.sheet import contact_sheet
+from pipeline.mocap.bvh import CMU_LABELS, CMU_TO_CANONICAL
+from pipeline.mocap.native import save_interactions
+from pipeline.mocap.sources import load_clips
+from pipeline.mocap.synth import synthesize
 from pipeline.motion import Interaction, Motion
 
 #: Most clips drawn on one contact sheet (one row each).
@@ -19,9 +25,6 @@ MAX_SHEET_ROWS = 16
 
 def synth(args) -> int:
     """Synthesise ``--takes`` takes of ``--action`` and save them as one .npz interaction file."""
-    from pipeline.mocap.native import save_interactions
-    from pipeline.mocap.synth import synthesize
-
     takes = synthesize(args.action, takes=args.takes, seed=args.seed, frames=args.frames)
     save_interactions(args.out, takes)
     frames = sorted({t.frames for t in takes})
@@ -52,8 +55,6 @@ def describe(clip: Motion | Interaction) -> dict:
         "hip_height_m": hip_height,
     }
     if _is_bvh(clip):
-        from pipeline.mocap.bvh import CMU_TO_CANONICAL
-
         entry["joint_map"] = {name: CMU_TO_CANONICAL[name] for name in joints}
     return entry
 
@@ -64,15 +65,11 @@ def _is_bvh(clip: Motion | Interaction) -> bool:
 
 
 def _bvh_label(motion: Motion) -> str | None:
-    from pipeline.mocap.bvh import CMU_LABELS
-
     return CMU_LABELS.get(motion.name)
 
 
 def inspect(args) -> int:
     """Print one JSON object ``{"clips": [...]}`` describing the data at ``args.path``."""
-    from pipeline.mocap.sources import load_clips
-
     clips = load_clips(args.path)
     json.dump({"clips": [describe(c) for c in clips]}, sys.stdout)
     sys.stdout.write("\n")
@@ -81,11 +78,6 @@ def inspect(args) -> int:
 
 def sheet(args) -> int:
     """Draw a contact sheet (8 instants per clip, one row per clip) to the PNG ``args.out``."""
-    import cv2
-
-    from pipeline.mocap.sources import load_clips
-    from pipeline.evaluation.sheet import contact_sheet
-
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise InputError(out, "the contact sheet is written as PNG: give a .png file name")

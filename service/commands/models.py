@@ -15,18 +15,21 @@ import time
 from pathlib import Path
 
 from pipeline.errors import InputError
-from pipeline.mocap.sources import SYNTH_PREFIX, load_clips, load_interactions_from
+from pipeline.evaluation.generation import cross_validate, evaluate_generation
+from pipeline.mocap.native import save_interactions
+from pipeline.mocap.sources import (
+    SYNTH_PREFIX,
+    SYNTH_TAKES,
+    TEST_SEED_OFFSET,
+    load_clips,
+    load_interactions_from,
+)
+from pipeline.mocap.synth import ACTIONS, synthesize
+from pipeline.models.bundle import ModelBundle, train_model
 from pipeline.motion import Interaction, Motion
-
-#: Takes an action of ``synth:`` data (the paper trained on four takes an interaction).
-SYNTH_TAKES = 4
-#: Test takes of ``synth:`` data are synthesised with seed ``--seed`` plus this.
-TEST_SEED_OFFSET = 1000
 
 
 def _synth_actions(spec: str) -> list[str]:
-    from pipeline.mocap.synth import ACTIONS
-
     action = spec[len(SYNTH_PREFIX):]
     if action == "all":
         return list(ACTIONS)
@@ -39,8 +42,6 @@ def _synth_actions(spec: str) -> list[str]:
 def load_data(paths: list[str], action: str | None = None, pairs: list[int] | None = None,
               seed: int = 0) -> list[Interaction]:
     """Two-person takes from the command line's data sources; ``synth:`` specs use ``seed``."""
-    from pipeline.mocap.synth import synthesize
-
     synth = [p for p in paths if str(p).startswith(SYNTH_PREFIX)]
     files = [p for p in paths if not str(p).startswith(SYNTH_PREFIX)]
     takes = load_interactions_from(files, pairs=pairs) if files else []
@@ -63,8 +64,6 @@ def load_data(paths: list[str], action: str | None = None, pairs: list[int] | No
 
 def train(args) -> int:
     """Train one action's model bundle and print a JSON summary line."""
-    from pipeline.models.bundle import train_model
-
     started = time.perf_counter()
     takes = load_data(args.data, action=args.action, pairs=args.pairs, seed=args.seed)
     labels = sorted({t.label for t in takes})
@@ -88,9 +87,6 @@ def train(args) -> int:
 
 def generate(args) -> int:
     """Generate the friend for each person-A motion of ``--input``; write A and B as one native file."""
-    from pipeline.mocap.native import save_interactions
-    from pipeline.models.bundle import ModelBundle
-
     bundle = ModelBundle.load(args.model)
     if args.lag is not None and args.method != "viterbi":
         raise InputError("--lag", "online fixed-lag generation uses --method viterbi")
@@ -134,8 +130,6 @@ def _same_files(paths: list[str], others: list[str]) -> bool:
 
 def eval_generation(args) -> int:
     """Train on ``--data`` and test on ``--test`` (or cross-validate); print one JSON report."""
-    from pipeline.evaluation.generation import cross_validate, evaluate_generation
-
     if args.folds is not None:
         if args.test is not None or args.test_pairs is not None:
             raise InputError("--folds", "cross-validation tests on the training data itself; drop --test/--test-pairs")

@@ -21,6 +21,7 @@ import numpy as np
 
 from pipeline import skeleton
 from pipeline.errors import InputError
+from pipeline.evaluation.tracking import choose_motion
 from pipeline.motion import Motion
 from pipeline.vision import render
 from pipeline.vision.camera import Camera
@@ -31,8 +32,6 @@ from pipeline.vision.video import VideoWriter
 def _choose_motion(paths: list[str], take: int, person: str) -> Motion:
     """The motion of ``person`` (A or B) in take ``take`` of the data at ``paths``
     (:func:`pipeline.evaluation.tracking.choose_motion`, shared with ``vfriend eval tracking``)."""
-    from pipeline.evaluation.tracking import choose_motion
-
     return choose_motion(paths, person=person, take=take)[0]
 
 

@@ -11,6 +11,14 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.evaluation import metrics
+from pipeline.evaluation.scenario import render_scenario, train_demo_model
+from pipeline.mocap.sources import TRAIN_SEED
+from pipeline.stream.posestream import read_pose_stream
+from pipeline.stream.stages import PipelineOptions, run_pipeline
+from pipeline.vision.video import probe
+
+from .bundles import load_pipeline_model
 
 
 class ProgressBar:
@@ -41,17 +49,8 @@ class ProgressBar:
             sys.stderr.write("\n")
 
 
-def _load_bundle(path: str):
-    from pipeline.models.bundle import ModelBundle
-
-    return ModelBundle.load(path)
-
-
 def run(args) -> int:
-    from pipeline.stream.stages import PipelineOptions, run_pipeline
-    from pipeline.vision.video import probe
-
-    bundle = _load_bundle(args.model)
+    bundle = load_pipeline_model(args.model)
     info = probe(args.video)
     options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera,
                               background_frames=args.background_frames, background_clip=args.background_clip,
@@ -70,11 +69,6 @@ def run(args) -> int:
 
 def demo(args) -> int:
     """Synthesise four takes, train, render a held-out take of person A, run the pipeline, measure."""
-    from pipeline.evaluation import metrics as evaluate
-    from pipeline.stream.posestream import read_pose_stream
-    from pipeline.evaluation.scenario import TRAIN_SEED, render_scenario, train_demo_model
-    from pipeline.stream.stages import PipelineOptions, run_pipeline
-
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -106,9 +100,9 @@ def demo(args) -> int:
     a_idx = [r["frame"] for r in tracked]
     b_idx = [r["frame"] for r in friends]
     quality = {
-        "tracking_mpjpe_mm": round(1000 * evaluate.mpjpe(np.array([r["a_pose"] for r in tracked]), test.a.positions[a_idx]), 1),
-        "friend_mpjpe_mm": round(1000 * evaluate.mpjpe(np.array([r["b_pose"] for r in friends]), test.b.positions[b_idx]), 1),
-        "friend_from_true_a_mpjpe_mm": round(1000 * evaluate.mpjpe(bundle.generate(test.a.positions), test.b.positions), 1),
+        "tracking_mpjpe_mm": round(1000 * metrics.mpjpe(np.array([r["a_pose"] for r in tracked]), test.a.positions[a_idx]), 1),
+        "friend_mpjpe_mm": round(1000 * metrics.mpjpe(np.array([r["b_pose"] for r in friends]), test.b.positions[b_idx]), 1),
+        "friend_from_true_a_mpjpe_mm": round(1000 * metrics.mpjpe(bundle.generate(test.a.positions), test.b.positions), 1),
         "tracked_fraction": round(len(tracked) / len(records), 3),
     }
     summary.update(

@@ -3,23 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import shutil
 import sys
 import tempfile
 from pathlib import Path
+
+import uvicorn
+
+from service.app import create_app
+from service.settings import Settings, SettingsError
 
 #: Seconds uvicorn waits for open connections (e.g. WebSocket watchers) when stopping.
 GRACEFUL_SHUTDOWN_S = 5
 
 
 def serve(args) -> int:
-    import logging
-
-    import uvicorn
-
-    from service.app import create_app
-    from service.settings import Settings, SettingsError
-
     logging.basicConfig(level=logging.INFO, format="%(levelname)s:     %(name)s: %(message)s")
     try:
         settings = Settings.from_env(args.data_dir)

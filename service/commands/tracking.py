@@ -6,7 +6,7 @@
 - ``eval tracking``: renders a motion through the default camera onto a procedural room,
   tracks it and prints its 3D error against the rendered truth
   (:func:`pipeline.evaluation.tracking.evaluate_tracking`). Synthesised motion (``synth:ACTION``) is
-  drawn with seed ``--seed`` + :data:`service.commands.models.TEST_SEED_OFFSET`, so a model
+  drawn with seed ``--seed`` + :data:`pipeline.mocap.sources.TEST_SEED_OFFSET`, so a model
   trained on ``--data synth:ACTION`` (seed 0) is tested on takes it did not see.
 - ``calibrate``: the camera of a video from the silhouettes of the people in it
   (:func:`pipeline.vision.calibrate.calibrate_video`), written as ``camera.json``.
@@ -17,19 +17,20 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
+import numpy as np
+
 from pipeline.errors import InputError
+from pipeline.evaluation.tracking import choose_motion, evaluate_tracking
+from pipeline.mocap.sources import TEST_SEED_OFFSET
+from pipeline.stream.offline import smooth_track, track_video, tracking_sheet
+from pipeline.stream.stages import PipelineOptions
+from pipeline.vision.calibrate import calibrate_video
+from pipeline.vision.camera import Camera
+from pipeline.vision.video import probe
 
-
-def _load_bundle(path: str):
-    from pipeline.models.bundle import ModelBundle
-    from pipeline.stream.stages import check_bundle
-
-    bundle = ModelBundle.load(path)
-    try:
-        check_bundle(bundle)
-    except InputError as exc:
-        raise InputError(path, exc.problem) from None
-    return bundle
+from .bundles import load_pipeline_model
+from .run import ProgressBar
 
 
 def _check_output(path: str) -> Path:
@@ -42,13 +43,6 @@ def _check_output(path: str) -> Path:
 
 
 def track(args) -> int:
-    from pipeline.stream.stages import PipelineOptions
-    from pipeline.stream.offline import smooth_track, track_video
-    from pipeline.vision.camera import Camera
-    from pipeline.vision.video import probe
-
-    from .run import ProgressBar
-
     out = _check_output(args.out)
     sheet = _check_output(args.sheet) if args.sheet is not None else None
     if sheet is not None and sheet.suffix.lower() != ".png":
@@ -63,12 +57,10 @@ def track(args) -> int:
         outside = [f for f in args.sheet_frames if not 0 <= f <= last]
         if outside:
             raise InputError("--sheet-frames", f"frames {outside} are not among the frames tracked, 0 to {last}")
-    bundle = _load_bundle(args.model)
+    bundle = load_pipeline_model(args.model)
     camera = Camera.load(args.camera) if args.camera is not None else None
     calibration = None
     if args.calibrate:
-        from pipeline.vision.calibrate import calibrate_video
-
         camera, calibration = calibrate_video(args.video, stature=args.stature, background_frames=args.background_frames,
                                               background_clip=args.background_clip)
     options = PipelineOptions(layers=args.layers, particles=args.particles, seed=args.seed,
@@ -93,11 +85,6 @@ def track(args) -> int:
 
 def _write_sheet(video: str, tracked, frames: list[int] | None, path: Path) -> str:
     """Draw the contact sheet (8 frames spread over the video unless ``frames`` are given)."""
-    import cv2
-    import numpy as np
-
-    from pipeline.stream.offline import tracking_sheet
-
     if frames is None:
         frames = np.linspace(0, tracked.frames - 1, min(8, tracked.frames)).round().astype(int).tolist()
     if not cv2.imwrite(str(path), tracking_sheet(video, tracked, frames)):
@@ -106,14 +93,11 @@ def _write_sheet(video: str, tracked, frames: list[int] | None, path: Path) -> s
 
 
 def eval_tracking(args) -> int:
-    from pipeline.evaluation.tracking import choose_motion, evaluate_tracking
-
-    from .models import TEST_SEED_OFFSET
 
     width, height = args.size
     if width % 2 or height % 2:
         raise InputError("--size", f"width and height must be even (as for render-actor's video), got {width}x{height}")
-    bundle = _load_bundle(args.model)
+    bundle = load_pipeline_model(args.model)
     motion, person = choose_motion(args.motion, person=args.person, take=args.take, fps=bundle.fps,
                                    synth_seed=args.seed + TEST_SEED_OFFSET)
     if args.smooth_lead is not None and args.smooth_lead > args.smooth:
@@ -127,8 +111,6 @@ def eval_tracking(args) -> int:
 
 
 def calibrate(args) -> int:
-    from pipeline.vision.calibrate import calibrate_video
-
     out = _check_output(args.out)
     camera, report = calibrate_video(args.video, stature=args.stature, background_frames=args.background_frames,
                                      background_clip=args.background_clip, max_frames=args.max_frames)
