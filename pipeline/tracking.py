@@ -374,7 +374,8 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
     ``scale`` (the tracker's person size at the end: 1 unless estimated).
     """
     from .stages import PipelineOptions, check_bundle
-    from .vision.background import make_subtractor, mask_scores
+    from .evaluation.masks import mask_scores
+    from .vision.background import make_subtractor
 
     check_bundle(bundle)
     if scale is not None and not scale > 0:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
+from pipeline.evaluation.masks import mask_scores
 from pipeline.vision import background as background_module
 from pipeline.vision.background import (
     ALPHA_PRIOR,
@@ -22,7 +23,6 @@ from pipeline.vision.background import (
     estimate_background,
     fit_exposure,
     make_subtractor,
-    mask_scores,
 )
 
 HEIGHT, WIDTH = 96, 128

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
+from pipeline.evaluation.masks import mask_scores
 from pipeline.stages import PipelineOptions, fit_background
-from pipeline.vision.background import HorprasertSubtractor, mask_scores
+from pipeline.vision.background import HorprasertSubtractor
 from pipeline.vision.video import VideoWriter
 
 WIDTH, HEIGHT = 160, 120

@@ -912,22 +912,6 @@ def make_subtractor(method: str = "horprasert", **params) -> BackgroundSubtracto
     return cls(**params)
 
 
-def mask_scores(predicted: np.ndarray, truth: np.ndarray) -> dict[str, float]:
-    """Precision, recall and F1 of a predicted foreground mask against the true one (both ``(H, W)`` bool).
-
-    Each score is 0 when undefined (nothing predicted / nothing true).
-    """
-    predicted, truth = np.asarray(predicted, bool), np.asarray(truth, bool)
-    if predicted.shape != truth.shape:
-        raise InputError("mask", f"predicted mask is {predicted.shape}, true mask is {truth.shape}")
-    hits = np.count_nonzero(predicted & truth)
-    n_predicted, n_true = np.count_nonzero(predicted), np.count_nonzero(truth)
-    precision = hits / n_predicted if n_predicted else 0.0
-    recall = hits / n_true if n_true else 0.0
-    f1 = 2 * hits / (n_predicted + n_true) if n_predicted + n_true else 0.0
-    return {"precision": float(precision), "recall": float(recall), "f1": float(f1)}
-
-
 # --- the empty scene from a video with people in it -----------------------------------------
 
 #: Frames :func:`pipeline.stages.fit_background` samples across a video for

@@ -1,0 +1,1 @@
+"""Measuring the product: metrics and evaluation harnesses (instruments, not the product)."""
