@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.evaluation.masks import mask_scores
-from pipeline.vision import background as background_module
+from pipeline.vision.background import horprasert as background_module
 from pipeline.vision.background import (
     ALPHA_PRIOR,
     BACKGROUND,

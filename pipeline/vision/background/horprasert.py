@@ -46,7 +46,7 @@ import cv2
 import numpy as np
 from scipy import special
 
-from ..errors import InputError
+from ...errors import InputError
 
 #: Labels of :meth:`HorprasertSubtractor.classify`.
 BACKGROUND = 0
