@@ -9,7 +9,6 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.evaluation.masks import mask_scores
-from pipeline.vision.background import horprasert as background_module
 from pipeline.vision.background import (
     ALPHA_PRIOR,
     BACKGROUND,
@@ -23,7 +22,9 @@ from pipeline.vision.background import (
     estimate_background,
     fit_exposure,
     make_subtractor,
+    noise_thresholds,
 )
+from pipeline.vision.background import empty_scene
 
 HEIGHT, WIDTH = 96, 128
 NOISE = 3.0
@@ -121,14 +122,14 @@ def test_thresholds_hold_their_false_alarm_rate_on_new_frames():
     background = np.full((HEIGHT, WIDTH, 3), (120.0, 130.0, 110.0))
     model = HorprasertSubtractor(detection_rate=0.99, min_std=0.5).fit(
         np.stack([_noisy(background, rng) for _ in range(20)]))
-    assert model.tau_cd_ == pytest.approx(background_module.noise_thresholds(0.99, 20)[0])
+    assert model.tau_cd_ == pytest.approx(noise_thresholds(0.99, 20)[0])
     new = [model.normalized_distortions(_noisy(background, rng))[1] for _ in range(20)]
     rate = np.mean([np.mean(cd_hat > model.tau_cd_) for cd_hat in new])
     asymptotic = np.mean([np.mean(cd_hat > np.sqrt(-np.log(0.01))) for cd_hat in new])
     assert 0.007 < rate < 0.016 and asymptotic > 1.5 * rate
-    tau_cd, tau_alpha = background_module.noise_thresholds(0.999, 10**6)
+    tau_cd, tau_alpha = noise_thresholds(0.999, 10**6)
     assert tau_cd == pytest.approx(np.sqrt(-np.log(0.001)), rel=1e-4) and tau_alpha == pytest.approx(3.2905, rel=1e-4)
-    assert background_module.noise_thresholds(0.999, None) == pytest.approx((tau_cd, tau_alpha), rel=1e-4)
+    assert noise_thresholds(0.999, None) == pytest.approx((tau_cd, tau_alpha), rel=1e-4)
 
 
 def test_one_clean_image_keeps_the_asymptotic_thresholds():
@@ -137,7 +138,7 @@ def test_one_clean_image_keeps_the_asymptotic_thresholds():
     background = _texture()
     image = np.clip(background, 0, 255).astype(np.uint8)
     model = HorprasertSubtractor().fit([image, image])
-    assert (model.tau_cd_, model.tau_alpha2_) == pytest.approx(background_module.noise_thresholds(0.999, None))
+    assert (model.tau_cd_, model.tau_alpha2_) == pytest.approx(noise_thresholds(0.999, None))
     patch = _ellipse(64, 48, 20, 20)
     changed = background.copy()
     changed[patch] += (-12.0, 0.0, 12.0)  # a slight colour change, no brighter or darker
@@ -459,7 +460,7 @@ def test_estimate_background_keeps_the_median_when_no_frame_is_empty(monkeypatch
     error = np.abs(estimate.image.astype(float) - background).max(axis=2)
     assert error.mean() < 3 and np.percentile(error, 99.5) < 15
     # Without the arbitration the paused person would be taken for the room.
-    monkeypatch.setattr(background_module, "_regions_shown_whole", lambda frames, median, empty, *_: np.ones(median.shape[:2], bool))
+    monkeypatch.setattr(empty_scene, "_regions_shown_whole", lambda frames, median, empty, *_: np.ones(median.shape[:2], bool))
     error = np.abs(estimate_background(frames).image.astype(float) - background).max(axis=2)
     assert np.mean(error > 40) > 0.05
 
