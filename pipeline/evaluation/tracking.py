@@ -29,10 +29,11 @@ from ..motion import Interaction, Motion
 from ..stream.offline import in_process_tracker, smooth_track, track_silhouettes
 from ..stream.stages import PipelineOptions, check_bundle
 from ..vision import render
-from ..vision.background import make_subtractor, mask_scores
+from ..vision.background import make_subtractor
 from ..vision.camera import Camera
 from ..vision.scene import empty_room_frames, procedural_room
 from . import metrics
+from .masks import mask_scores
 
 
 def choose_motion(paths: list[str], person: str | None = None, take: int = 0, fps: float = 30.0,
