@@ -32,6 +32,7 @@ from pathlib import Path
 from pipeline.errors import InputError
 from pipeline.stream.graph import StageError
 from pipeline.stream.posestream import PoseStream, read_pose_stream
+from pipeline.stream.stages import PipelineOptions, run_pipeline
 
 from .registry import ModelNotReady, ModelRegistry, UnknownModel
 from .settings import Settings
@@ -245,8 +246,6 @@ class JobManager:
         return progress
 
     async def _run(self, job_id: str) -> None:
-        from pipeline.stream.stages import PipelineOptions, run_pipeline
-
         job = self.store.job(job_id)
         directory = self.job_dir(job_id)
         stream = TimedPoseStream(loop=asyncio.get_running_loop())

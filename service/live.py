@@ -33,6 +33,11 @@ import numpy as np
 from fastapi import WebSocket
 from starlette.websockets import WebSocketDisconnect
 
+from pipeline.stream.live import LiveSession
+from pipeline.stream.stages import PipelineOptions
+from pipeline.vision.camera import Camera
+from pipeline.vision.video import processing_size
+
 from .settings import Settings
 
 #: Largest frame message accepted, bytes.
@@ -94,11 +99,6 @@ class _Session:
 
     def process(self, message: bytes) -> dict:
         """One client message → the reply's pose fields (blocking). Raises :class:`BadFrame`."""
-        from pipeline.stream.live import LiveSession
-        from pipeline.stream.stages import PipelineOptions
-        from pipeline.vision.video import processing_size
-        from pipeline.vision.camera import Camera
-
         image, client_t = decode_frame(message)
         if self.live is None:
             size = processing_size(image.shape[1], image.shape[0], self.settings.process_width)

@@ -29,6 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.mocap.sources import load_interactions_from
+from pipeline.mocap.synth import synthesize
+from pipeline.models.bundle import VERSION, ModelBundle, train_model
 
 from .settings import Settings
 from .store import ModelRow, Store, new_id
@@ -126,8 +129,6 @@ class ModelRegistry:
 
     def builtin_recipe(self, action: str) -> dict:
         """What a built-in model is built from; a cached file is reused only if its recipe is equal."""
-        from pipeline.models.bundle import VERSION
-
         n_states = self.settings.builtin_states
         return {"action": action, "takes": BUILTIN_TAKES, "seed": BUILTIN_SEED,
                 "n_states": "bic" if n_states is None else n_states, "bundle_version": VERSION}
@@ -238,13 +239,8 @@ class ModelRegistry:
 
     def _train_blocking(self, training: Training) -> dict:
         """Load or synthesise the takes, train, save atomically (``<id>.partial.npz`` renamed); returns figures."""
-        from pipeline.mocap.sources import load_interactions_from
-        from pipeline.models.bundle import train_model
-
         action = training.action
         if training.synth_takes is not None:
-            from pipeline.mocap.synth import synthesize
-
             interactions = synthesize(action, takes=training.synth_takes, seed=training.seed)
             source = f"synth:{action} takes={training.synth_takes} seed={training.seed}"
         else:
@@ -281,8 +277,6 @@ class ModelRegistry:
             if model_id in self._cache:
                 self._cache.move_to_end(model_id)
                 return self._cache[model_id]
-        from pipeline.models.bundle import ModelBundle
-
         bundle = ModelBundle.load(self.path(model_id))
         with self._cache_lock:
             self._cache[model_id] = bundle

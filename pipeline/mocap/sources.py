@@ -19,6 +19,7 @@ from pathlib import Path
 from ..errors import InputError
 from ..motion import Interaction, Motion
 from . import bvh, hhi, native
+from .synth import synthesize
 
 SYNTH_PREFIX = "synth:"
 
@@ -36,8 +37,6 @@ def _synthesize(spec: str, fps: float) -> list[Interaction]:
     action = spec[len(SYNTH_PREFIX):]
     if not action:
         raise InputError(spec, "expected synth:ACTION, e.g. synth:handshake")
-    from .synth import synthesize  # imported only when asked for
-
     return synthesize(action, takes=SYNTH_TAKES, seed=TRAIN_SEED, fps=fps)
 
 

@@ -45,6 +45,7 @@ from .. import skeleton
 from ..errors import InputError
 from ..motion import Motion
 from .camera import Camera
+from .scene import apply_sensor_effects, procedural_room
 
 #: Direction *toward* the light in world coordinates: above the person, a little in front
 #: (toward +z, where the default camera stands) and to the right (+x). Unit length.
@@ -569,8 +570,6 @@ def render_frames(motion, camera: Camera, background: np.ndarray, seed: int = 0,
     writing long clips without holding them in memory. Per frame: the background, the soft floor
     shadow, the shaded body, then :func:`scene.apply_sensor_effects` at time ``t / fps``.
     """
-    from .scene import apply_sensor_effects
-
     positions = _motion_positions(motion)
     background = np.asarray(background)
     if background.shape != (camera.height, camera.width, 3) or background.dtype != np.uint8:
@@ -608,8 +607,6 @@ def render_actor(motion, camera: Camera, background: np.ndarray | None = None, s
         cones keep their size from frame to frame).
     light_dir : world direction toward the light.
     """
-    from .scene import procedural_room
-
     positions = _motion_positions(motion)
     if background is None:
         background = procedural_room(camera, seed=seed)
