@@ -1,5 +1,6 @@
 """Fast, in-process checks of the service's parts (no server): settings, video checks, the store, the
-request-size limit, and running a coroutine on its own loop with cancellation."""
+request-size limit, a 405's ``Allow`` across the app's routers, and running a coroutine on its own loop
+with cancellation."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import httpx
 import numpy as np
 import pytest
 
+from service.app import create_app
 from service.jobs import run_on_own_loop
 from service.settings import Settings, SettingsError
 from service.store import Store
@@ -113,6 +115,24 @@ def test_body_limit():
 
     chunked = asyncio.run(post(chunks()))
     assert chunked.status_code == 413
+
+
+@pytest.mark.parametrize("method, path, allow", [
+    ("PUT", "/v1/jobs", "GET, POST"),
+    ("POST", "/v1/jobs/some-job", "DELETE, GET"),
+    ("PUT", "/v1/models/some-model", "DELETE, GET"),
+    ("POST", "/healthz", "GET"),
+    ("POST", "/", "GET"),
+])
+def test_method_not_allowed_names_every_method_of_the_path(tmp_path, method, path, allow):
+    async def send():
+        transport = httpx.ASGITransport(app=create_app(Settings(data_dir=tmp_path)))
+        async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
+            return await client.request(method, path)
+
+    response = asyncio.run(send())
+    assert response.status_code == 405 and response.json()["error"]["code"] == "method_not_allowed"
+    assert response.headers["allow"] == allow
 
 
 def test_run_on_own_loop_runs_elsewhere_and_cancels_with_cleanup():
