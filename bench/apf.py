@@ -50,6 +50,7 @@ import platform
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +64,7 @@ from pipeline.mocap.synth import synthesize  # noqa: E402
 from pipeline.models import features  # noqa: E402
 from pipeline.models.hmm import GaussianHMM  # noqa: E402
 from pipeline.models.pca import PCA  # noqa: E402
-from pipeline.vision.apf import AnnealedParticleFilter  # noqa: E402
+from pipeline.vision.apf import AnnealedParticleFilter, TrackerSettings  # noqa: E402
 from pipeline.vision.body_model import Likelihood, Observation, cost_reference  # noqa: E402
 from pipeline.vision.camera import Camera  # noqa: E402
 from pipeline.vision.render import project_silhouette  # noqa: E402
@@ -71,6 +72,7 @@ from pipeline.vision.render import project_silhouette  # noqa: E402
 SIZES = ((320, 240), (640, 480))
 N_LAYERS = 10
 N_PARTICLES = 256
+SETTINGS = TrackerSettings(n_layers=N_LAYERS, n_particles=N_PARTICLES)
 FRAMES = 90
 BASELINE_FRAMES = 2
 REPEATS = 2
@@ -106,8 +108,7 @@ def train_models(takes):
 def run_case(size, pca, hmm, truth, stature):
     camera = Camera.default(*size)
     silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
-    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, n_layers=N_LAYERS, n_particles=N_PARTICLES,
-                                     random_state=SEED)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, SETTINGS, random_state=SEED)
     fps, cpu_fps, init_s = 0.0, 0.0, np.inf
     for _ in range(REPEATS):  # the same track each time (reset re-seeds); keep the fastest run
         tracker.reset()
@@ -187,8 +188,8 @@ def run_demo() -> dict:
     runs = {}
     for _ in range(REPEATS):
         for name, settings in (("before", BEFORE), ("after", {}), ("estimated_size", {"scale": None})):
-            tracker = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, stature, n_layers=N_LAYERS,
-                                             n_particles=N_PARTICLES, random_state=SEED, **settings)
+            tracker = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, stature, replace(SETTINGS, **settings),
+                                             random_state=SEED)
             tracker.step(silhouettes[0])
             start, cpu = time.perf_counter(), time.process_time()
             poses = np.array([tracker.step(s).pose for s in silhouettes[1:]])

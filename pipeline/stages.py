@@ -15,7 +15,7 @@ import json
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,9 @@ from .graph import Stage, StageStats, run_graph
 from .models import features
 from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
 from .smoothing import StreamingSmoother
+from .tracker_process import ProcessTracker
 from .vision import video as video_io
+from .vision.apf import AnnealedParticleFilter, TrackerSettings
 from .vision.background import make_subtractor
 from .vision.camera import Camera
 
@@ -84,7 +86,7 @@ class PipelineOptions:
         (:class:`TrellisStage`; 0 or lag 0: the tracker's own poses). The friend is generated
         from the tracker's own poses either way, then moved with the smoothed root.
     estimate_size : let the tracker estimate the person's size against the model's from the
-        silhouettes (``AnnealedParticleFilter(scale=None)``) instead of tracking the model's
+        silhouettes (``TrackerSettings(scale=None)``) instead of tracking the model's
         size; off by default (it helps a person of another size, hurts some walks: see
         docs/tracking.md).
     max_frames : process only the first N frames (None: the whole video).
@@ -373,17 +375,12 @@ def fit_background(video_path: Path, size: tuple[int, int], options: PipelineOpt
 
 def make_tracker(bundle, camera: Camera, options: PipelineOptions, **overrides):
     """The annealed particle filter with the bundle's single-person PCA + HMM as its dynamics
-    (in a child process when ``options.tracker_process``); ``overrides``: its keyword arguments
-    beyond what the options set (e.g. a fixed ``scale``)."""
-    from .tracker_process import ProcessTracker
-    from .vision.apf import AnnealedParticleFilter
-
-    settings = dict(stature=bundle.stature or 1.75, n_layers=options.layers, n_particles=options.particles, random_state=options.seed,
-                    scale=None if options.estimate_size else 1.0)
-    settings.update(overrides)
-    if options.tracker_process:
-        return ProcessTracker(bundle.pca_a, bundle.hmm, camera, **settings)
-    return AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, **settings)
+    (in a child process when ``options.tracker_process``); ``overrides``: fields of its
+    :class:`~pipeline.vision.apf.TrackerSettings` beyond what the options set (e.g. a fixed ``scale``)."""
+    settings = replace(TrackerSettings(n_layers=options.layers, n_particles=options.particles,
+                                       scale=None if options.estimate_size else 1.0), **overrides)
+    tracker = ProcessTracker if options.tracker_process else AnnealedParticleFilter
+    return tracker(bundle.pca_a, bundle.hmm, camera, bundle.stature or 1.75, settings, options.seed)
 
 
 def _frames(video_path: Path, size: tuple[int, int], fps: float, max_frames: int | None) -> Iterator[Frame]:

@@ -16,10 +16,12 @@ import io
 import json
 import multiprocessing
 import struct
+from dataclasses import asdict
 
 import numpy as np
 
 from .skeleton import N_JOINTS
+from .vision.apf import AnnealedParticleFilter, TrackerSettings
 from .vision.camera import Camera
 
 _RESULT_SIZE = N_JOINTS * 3 + 2 + 3  # pose, root, heading, state, confidence
@@ -29,11 +31,12 @@ class TrackerProcessError(RuntimeError):
     """The tracker process failed; the message is its error."""
 
 
-def _encode_setup(pca, hmm, camera: Camera, settings: dict) -> bytes:
+def _encode_setup(pca, hmm, camera: Camera, stature: float, settings: TrackerSettings, random_state) -> bytes:
     arrays = {**pca.to_arrays("pca"), **hmm.to_arrays("hmm")}
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
-    header = json.dumps({"camera": camera.to_dict(), "settings": settings}).encode()
+    header = json.dumps({"camera": camera.to_dict(), "stature": stature, "settings": asdict(settings),
+                         "random_state": random_state}).encode()
     return struct.pack("<I", len(header)) + header + buffer.getvalue()
 
 
@@ -45,7 +48,8 @@ def _decode_setup(message: bytes):
     header = json.loads(message[4:4 + length])
     with np.load(io.BytesIO(message[4 + length:]), allow_pickle=False) as data:
         arrays = {key: data[key] for key in data.files}
-    return PCA.from_arrays(arrays, "pca"), GaussianHMM.from_arrays(arrays, "hmm"), Camera.from_dict(header["camera"]), header["settings"]
+    return (PCA.from_arrays(arrays, "pca"), GaussianHMM.from_arrays(arrays, "hmm"), Camera.from_dict(header["camera"]),
+            header["stature"], TrackerSettings(**header["settings"]), header["random_state"])
 
 
 def _result_vector(result) -> np.ndarray:
@@ -60,11 +64,9 @@ def _result_vector(result) -> np.ndarray:
 
 def _serve(connection) -> None:
     """The child's loop: set-up message, then one silhouette in, one result out, until b""."""
-    from .vision.apf import AnnealedParticleFilter
-
     try:
-        pca, hmm, camera, settings = _decode_setup(connection.recv_bytes())
-        tracker = AnnealedParticleFilter(pca, hmm, camera, **settings)
+        pca, hmm, camera, stature, settings, random_state = _decode_setup(connection.recv_bytes())
+        tracker = AnnealedParticleFilter(pca, hmm, camera, stature, settings, random_state)
         shape = (camera.height, camera.width)
         connection.send_bytes(b"ready")
     except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
@@ -101,19 +103,21 @@ class TrackResultView:
 class ProcessTracker:
     """An :class:`~pipeline.vision.apf.AnnealedParticleFilter` running in a child process.
 
-    Same ``step(silhouette) -> result`` as the filter itself. ``settings`` are the filter's
-    keyword arguments (``stature``, ``n_layers``, ``n_particles``, ``random_state`` ...; plain
-    JSON values). Call :meth:`close` (or use it as a context manager) to end the process.
+    Same arguments as the filter (but no ``body``: the child builds the default one of
+    ``stature``) and the same ``step(silhouette) -> result``; ``random_state`` a seed (an
+    integer or None). Call :meth:`close` (or use it as a context manager) to end the process.
     """
 
-    def __init__(self, pca, hmm, camera: Camera, **settings):
+    def __init__(self, pca, hmm, camera: Camera, stature: float = 1.75, settings: TrackerSettings | None = None,
+                 random_state: int | None = None):
+        settings = settings if settings is not None else TrackerSettings()
         context = multiprocessing.get_context("spawn")
         self._connection, child = context.Pipe()
         self._process = context.Process(target=_serve, args=(child,), name="vf-tracker", daemon=True)
         self._process.start()
         child.close()
         self._shape = (camera.height, camera.width)
-        self._connection.send_bytes(_encode_setup(pca, hmm, camera, settings))
+        self._connection.send_bytes(_encode_setup(pca, hmm, camera, stature, settings, random_state))
         reply = self._receive()
         if reply != b"ready":
             raise TrackerProcessError(f"unexpected reply from the tracker process: {reply[:40]!r}")

@@ -1,5 +1,7 @@
 """The annealed particle filter on silhouettes rendered from known synthetic motion."""
 
+import json
+from dataclasses import asdict, replace
 from types import SimpleNamespace
 
 import cv2
@@ -12,13 +14,14 @@ from pipeline.mocap.synth import synthesize
 from pipeline.models import features
 from pipeline.models.hmm import GaussianHMM
 from pipeline.models.pca import PCA
-from pipeline.vision.apf import (AnnealedParticleFilter, TrackResult, stature_from_silhouette, survival_beta,
-                                 systematic_resample)
+from pipeline.vision.apf import (AnnealedParticleFilter, TrackerSettings, TrackResult, stature_from_silhouette,
+                                 survival_beta, systematic_resample)
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette
 
 STATURE = 1.75
 FPS = 30.0
+SMALL = TrackerSettings(margin=0.0, n_layers=6, n_particles=128)  # a smaller, faster filter for exact masks
 
 
 def walk_in_place(n_frames: int, phase: float = 0.0, period: float = 1.0) -> np.ndarray:
@@ -100,7 +103,8 @@ def test_systematic_resampling_follows_the_weights():
 def test_tracks_a_walk_on_the_spot(models, camera):
     pca, hmm = models
     truth, silhouettes = render(walk_in_place(45, phase=1.3), (0.3, -0.2), 0.6, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, random_state=0)  # the paper's 10 x 256
+    # the paper's 10 x 256
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, TrackerSettings(margin=0.0), random_state=0)
     results = tracker.track(silhouettes)
     error = per_frame_error(results, truth)
     assert error.mean() < 80.0, error.round()
@@ -122,7 +126,7 @@ def test_tracks_person_a_of_a_synthetic_handshake(camera):
         pca.transform(np.concatenate(local)), lengths=[len(x) for x in local])
     truth = takes[3].a.positions[:60]
     stature = skeleton.height(truth)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, margin=0.0, random_state=0)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, TrackerSettings(margin=0.0), random_state=0)
     results = tracker.track([project_silhouette(p, camera, stature) for p in truth])
     error = per_frame_error(results, truth)
     assert error.mean() < 80.0 and np.median(error) < 60.0, error.round()
@@ -190,26 +194,26 @@ def test_estimates_the_size_of_a_person_taller_than_the_model(models, camera):
     size = 1.08
     truth = features.from_body_frame(size * walk_in_place(24, phase=0.9), np.array([0.2, 0.1]), 0.5)
     silhouettes = [project_silhouette(p, camera, size * STATURE) for p in truth]
-    settings = dict(margin=0.0, n_layers=6, n_particles=128, random_state=4)
-    estimated = AnnealedParticleFilter(pca, hmm, camera, STATURE, scale=None, **settings)
+    settings = TrackerSettings(margin=0.0, n_layers=6, n_particles=128)
+    estimated = AnnealedParticleFilter(pca, hmm, camera, STATURE, replace(settings, scale=None), random_state=4)
     results = estimated.track(silhouettes)
     assert estimated.current_scale == pytest.approx(size, abs=0.03)
     poses = np.array([r.pose for r in results])
     assert skeleton.height(poses[12:]) == pytest.approx(size * STATURE, rel=0.03)
     assert estimated.body.stature == pytest.approx(estimated.current_scale * STATURE)
-    fixed = AnnealedParticleFilter(pca, hmm, camera, STATURE, **settings)  # default: the model's size
+    fixed = AnnealedParticleFilter(pca, hmm, camera, STATURE, settings, random_state=4)  # default: the model's size
     fixed.track(silhouettes)
     assert fixed.current_scale == 1.0 and fixed.body.stature == STATURE
     with pytest.raises(InputError, match="scale"):
-        AnnealedParticleFilter(pca, hmm, camera, STATURE, scale=-1.0)
+        TrackerSettings(scale=-1.0)
     with pytest.raises(InputError, match="scale_range"):
-        AnnealedParticleFilter(pca, hmm, camera, STATURE, scale_range=(1.1, 1.3))
+        TrackerSettings(scale_range=(1.1, 1.3))
 
 
 def test_a_small_filter_tracks_too(models, camera):
     pca, hmm = models
     truth, silhouettes = render(walk_in_place(15, phase=0.4), (-0.4, 0.3), 0.9, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=6, n_particles=128, random_state=1)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, SMALL, random_state=1)
     error = per_frame_error(tracker.track(silhouettes), truth)
     assert error.mean() < 100.0, error.round()
 
@@ -219,7 +223,7 @@ def test_empty_frames_give_nan_and_tracking_resumes(models, camera):
     truth, silhouettes = render(walk_in_place(14), (0.0, 0.0), 0.6, camera)
     blank = np.zeros_like(silhouettes[0])
     silhouettes[5] = silhouettes[6] = blank
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=6, n_particles=128, random_state=2)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, SMALL, random_state=2)
     results = tracker.track([blank] + silhouettes)
     for r in (results[0], results[6], results[7]):
         assert r.confidence == 0.0 and r.state == -1
@@ -233,13 +237,13 @@ def test_recovers_after_the_person_jumps(models, camera):
     local = walk_in_place(20)
     first, before = render(local[:8], (-0.7, 0.0), 0.6, camera)
     second, after = render(local[8:], (0.7, 0.0), 0.6, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=6, n_particles=128, random_state=3)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, SMALL, random_state=3)
     results = tracker.track(before + after)
     roots = np.array([r.root for r in results])
     assert np.linalg.norm(roots[7] - [-0.7, 0.0]) < 0.2
     confidence = np.array([r.confidence for r in results])
-    assert confidence[8] < tracker.recover_below  # lost at the jump ...
-    recovered = 8 + tracker.recover_after + 1
+    assert confidence[8] < tracker.settings.recover_below  # lost at the jump ...
+    recovered = 8 + tracker.settings.recover_after + 1
     assert np.all(np.linalg.norm(roots[recovered:] - [0.7, 0.0], axis=1) < 0.3), roots.round(2)
     assert np.all(confidence[recovered:] > 0.7)  # ... and found again
 
@@ -255,7 +259,7 @@ def test_stature_from_a_silhouette():
 def test_reset_reproduces_the_track(models, camera):
     pca, hmm = models
     _, silhouettes = render(walk_in_place(4), (0.0, 0.0), 0.6, camera)
-    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, margin=0.0, n_layers=3, n_particles=64, random_state=5)
+    tracker = AnnealedParticleFilter(pca, hmm, camera, STATURE, replace(SMALL, n_layers=3, n_particles=64), random_state=5)
     first = tracker.track(silhouettes)
     tracker.reset()
     second = tracker.track(silhouettes)
@@ -267,7 +271,8 @@ def test_diagonal_covariances_and_bad_models(models, camera):
     diagonal = SimpleNamespace(startprob_=hmm.startprob_, transmat_=hmm.transmat_, means_=hmm.means_,
                                covars_=np.diagonal(hmm.covars_, axis1=1, axis2=2).copy())
     _, silhouettes = render(walk_in_place(2), (0.0, 0.0), 0.6, camera)
-    result = AnnealedParticleFilter(pca, diagonal, camera, STATURE, n_layers=2, n_particles=32, random_state=0).step(silhouettes[0])
+    tracker = AnnealedParticleFilter(pca, diagonal, camera, STATURE, TrackerSettings(n_layers=2, n_particles=32), random_state=0)
+    result = tracker.step(silhouettes[0])
     assert np.isfinite(result.pose).all()
 
     wrong_k = SimpleNamespace(**{**vars(diagonal), "means_": np.zeros((hmm.n_states, pca.n_components_ + 1))})
@@ -276,9 +281,20 @@ def test_diagonal_covariances_and_bad_models(models, camera):
     wrong_d = SimpleNamespace(mean_=np.zeros(30), components_=np.zeros((pca.n_components_, 30)))
     with pytest.raises(InputError, match="pca"):
         AnnealedParticleFilter(wrong_d, hmm, camera, STATURE)
+    with pytest.raises(InputError, match="stature"):
+        AnnealedParticleFilter(pca, hmm, camera, 0.0)
+
+
+def test_settings_are_checked_once_and_keep_their_types():
     with pytest.raises(InputError, match="survival_rate"):
-        AnnealedParticleFilter(pca, hmm, camera, STATURE, survival_rate=1.5)
+        TrackerSettings(survival_rate=1.5)
     with pytest.raises(InputError, match="walk_speeds"):
-        AnnealedParticleFilter(pca, hmm, camera, STATURE, walk_speeds=(1.0, 0.5))
+        TrackerSettings(walk_speeds=(1.0, 0.5))
     with pytest.raises(InputError, match="contest_frames"):
-        AnnealedParticleFilter(pca, hmm, camera, STATURE, contest_frames=0)
+        TrackerSettings(contest_frames=0)
+    with pytest.raises(InputError, match="n_particles"):
+        replace(TrackerSettings(), n_particles=1)
+    settings = TrackerSettings(n_layers=6, pull=0, walk_speeds=[0.5, 1], margin=None)
+    assert settings.pull == 0.0 and isinstance(settings.pull, float) and settings.walk_speeds == (0.5, 1.0)
+    assert settings.initial_layers == 6 and replace(settings, init_layers=2).initial_layers == 2
+    assert TrackerSettings(**json.loads(json.dumps(asdict(settings)))) == settings  # as the tracker process sends it

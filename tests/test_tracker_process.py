@@ -6,9 +6,12 @@ import pytest
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import train_model
 from pipeline.tracker_process import ProcessTracker, TrackerProcessError
-from pipeline.vision.apf import AnnealedParticleFilter
+from pipeline.errors import InputError
+from pipeline.vision.apf import AnnealedParticleFilter, TrackerSettings
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette
+
+TINY = TrackerSettings(n_layers=1, n_particles=16)
 
 
 @pytest.fixture(scope="module")
@@ -23,9 +26,9 @@ def setup():
 
 def test_same_results_as_in_process(setup):
     bundle, camera, silhouettes = setup
-    settings = dict(stature=1.75, n_layers=2, n_particles=32, random_state=3)
-    local = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, **settings)
-    with ProcessTracker(bundle.pca_a, bundle.hmm, camera, **settings) as remote:
+    settings = TrackerSettings(n_layers=2, n_particles=32)
+    local = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, 1.75, settings, random_state=3)
+    with ProcessTracker(bundle.pca_a, bundle.hmm, camera, 1.75, settings, random_state=3) as remote:
         for silhouette in silhouettes:
             a, b = local.step(silhouette), remote.step(silhouette)
             assert np.array_equal(np.isnan(a.pose), np.isnan(b.pose))
@@ -36,9 +39,11 @@ def test_same_results_as_in_process(setup):
 
 def test_bad_settings_and_inputs_are_reported(setup):
     bundle, camera, silhouettes = setup
-    with pytest.raises(TrackerProcessError, match="n_particles"):
-        ProcessTracker(bundle.pca_a, bundle.hmm, camera, n_particles=1)
-    with ProcessTracker(bundle.pca_a, bundle.hmm, camera, n_layers=1, n_particles=16) as remote:
+    with pytest.raises(InputError, match="n_particles"):  # settings are checked before any process starts
+        ProcessTracker(bundle.pca_a, bundle.hmm, camera, settings=TrackerSettings(n_particles=1))
+    with pytest.raises(TrackerProcessError, match="stature"):  # what the child finds wrong is reported
+        ProcessTracker(bundle.pca_a, bundle.hmm, camera, stature=-1.0)
+    with ProcessTracker(bundle.pca_a, bundle.hmm, camera, settings=TINY) as remote:
         with pytest.raises(ValueError, match="silhouette"):
             remote.step(np.zeros((10, 10), bool))
         remote.step(silhouettes[0])  # still usable
@@ -46,7 +51,7 @@ def test_bad_settings_and_inputs_are_reported(setup):
 
 def test_close_ends_the_process(setup):
     bundle, camera, _ = setup
-    remote = ProcessTracker(bundle.pca_a, bundle.hmm, camera, n_layers=1, n_particles=16)
+    remote = ProcessTracker(bundle.pca_a, bundle.hmm, camera, settings=TINY)
     process = remote._process
     remote.close()
     assert not process.is_alive()

@@ -59,7 +59,7 @@ estimated the same way, from the silhouette's height above the floor point under
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -180,6 +180,148 @@ def _silhouette_stature(mask: np.ndarray, camera: Camera, margin: float = 0.0) -
     return height_above_floor(camera, bottom, rows[0] - 0.5 + margin)
 
 
+@dataclass(frozen=True)
+class TrackerSettings:
+    """The tracker's tuning: how it anneals, moves its particles, recovers and reads silhouettes.
+
+    One value for a whole tracking run; what belongs to the video or the person being tracked
+    (camera, stature, random seed, body model) is an argument of :class:`AnnealedParticleFilter`.
+    Override fields with :func:`dataclasses.replace`. Validated when made (:class:`InputError`);
+    the values are stored as the types below (``walk_speeds`` and ``scale_range`` as tuples).
+
+    Attributes
+    ----------
+    n_layers, n_particles : annealing layers and particles per layer (the paper: 10 × 256).
+    survival_rate : fraction of particles each layer keeps (Deutscher's α), in (0, 1).
+    pull : κ, how far a particle's coefficients move toward its HMM state's mean per frame
+        (fraction of the distance).
+    dynamics_noise : σ_dyn, the per-frame coefficient noise in units of the state's std.
+    root_noise : per-frame noise of the root, metres.
+    heading_noise : per-frame noise of the heading, radians.
+    diffusion : layer-1 diffusion, as a multiple of the per-frame noises above.
+    diffusion_decay : factor by which the diffusion shrinks from one layer to the next.
+    velocity_damping : fraction of the last frame's root and heading change carried forward.
+    wide_noise : extra coefficient noise per frame while tracking, as a multiple of the whole
+        motion's standard deviation (like ``init_wide_noise``).
+    state_jump : probability that a particle's HMM state jumps to any state (by the entry
+        distribution) instead of following ``transmat_``.
+    init_layers : layers of each annealing run when (re-)initialising (None: ``n_layers``).
+    init_headings : heading sectors searched when (re-)initialising, one annealing run each.
+    init_root_spread : std of the initial root around the back-projected foot point, metres.
+    init_wide_noise : extra coefficient noise in the layers' diffusion when (re-)initialising
+        (scaled like it), as a multiple of the whole motion's standard deviation: the states'
+        own covariances are often tiny, and a pose beyond them must stay reachable.
+    recover_below, recover_rise, recover_after : try re-initialising after ``recover_after``
+        frames in a row whose confidence (in [0, 1]) is below ``recover_below`` or whose cost
+        is above ``recover_rise`` × this track's usual cost (10th percentile over the last 30
+        frames); keep the re-initialised particles only if their estimate fits the silhouette
+        better, else wait twice as long before the next try. ``recover_after`` empty frames
+        in a row also make the next person seen start afresh.
+    mode_separation, rival_ratio, contest_frames : two headings more than ``mode_separation``
+        radians apart are different modes (mirror image, front/back). When an initialisation
+        finds a second mode whose cost is within ``rival_ratio`` × the best's, or a recovery
+        finds a better fit in a mode other than the track's, both are tracked side by side
+        for ``contest_frames`` frames and the one with the lower summed cost is kept.
+    working_width : width in pixels of the likelihood's internal maps (see :class:`Observation`).
+    opening : side in pixels of the square the silhouettes are opened with (``open_size`` of
+        :meth:`Observation.from_silhouette`; 0: not opened).
+    margin : how far (pixels of the silhouettes) they reach beyond the body's outline (see
+        :attr:`Observation.margin`); None (the default) estimates it from the track: the
+        median :func:`~pipeline.vision.body_model.outline_offset` of the last
+        ``margin_window`` trusted estimates, measured every ``margin_every`` frames, starting
+        from ``margin_start``, within [0, ``max_margin``] (pixels). Background subtraction on
+        compressed video leaves about 0.5–1.5 px; an exact mask 0.
+    scale : the person's size against the model's poses and ``stature`` (the pose, cones and
+        stature are all multiplied by it; default 1: the model's size); None estimates it from
+        the track like the margin: every ``margin_every`` frames with a trusted estimate, the height of
+        the silhouette (without its margin) above the floor point under it, over the same
+        height of the estimated pose drawn as the cone body, times the scale in use; the
+        median of the last ``margin_window`` measurements, within ``scale_range``
+        ``(low, high)``, ``low <= 1 <= high``. A model trained on one person and a camera
+        watching another sees a taller or shorter body, which otherwise looks nearer or
+        farther and fits worse.
+    walk_prior, walk_speeds, fps : when the tracked root has moved faster than
+        ``walk_speeds[0]`` m/s over the last 15 frames (fully from ``walk_speeds[1]`` m/s), the
+        annealing cost gains ``walk_prior × sin²(heading − direction of travel)``: people
+        face the way they walk (or walk straight back), which a silhouette seen from the
+        front hardly shows. ``fps`` is the frame rate of the silhouettes, frames per second.
+    """
+
+    n_layers: int = 10
+    n_particles: int = 256
+    survival_rate: float = 0.5
+    pull: float = 0.3
+    dynamics_noise: float = 0.5
+    root_noise: float = 0.03
+    heading_noise: float = 0.06
+    diffusion: float = 1.5
+    diffusion_decay: float = 0.75
+    velocity_damping: float = 0.7
+    wide_noise: float = 0.0
+    state_jump: float = 0.02
+    init_layers: int | None = None
+    init_headings: int = 8
+    init_root_spread: float = 0.15
+    init_wide_noise: float = 0.3
+    recover_below: float = 0.45
+    recover_rise: float = 1.4
+    recover_after: int = 3
+    mode_separation: float = np.pi / 3
+    rival_ratio: float = 1.15
+    contest_frames: int = 8
+    working_width: int = 160
+    opening: int = 3
+    margin: float | None = None
+    margin_start: float = 0.5
+    margin_every: int = 3
+    margin_window: int = 15
+    max_margin: float = 3.0
+    scale: float | None = 1.0
+    scale_range: tuple[float, float] = (0.85, 1.2)
+    walk_prior: float = 0.3
+    walk_speeds: tuple[float, float] = (0.6, 0.9)
+    fps: float = 30.0
+
+    def __post_init__(self):
+        if self.n_layers < 1:
+            raise InputError("n_layers", f"must be at least 1, got {self.n_layers}")
+        if self.n_particles < 2:
+            raise InputError("n_particles", f"must be at least 2, got {self.n_particles}")
+        if not 0.0 < self.survival_rate < 1.0:
+            raise InputError("survival_rate", f"must be between 0 and 1 (exclusive), got {self.survival_rate}")
+        if self.init_headings < 1:
+            raise InputError("init_headings", f"must be at least 1, got {self.init_headings}")
+        if not 0.0 <= self.state_jump <= 1.0:
+            raise InputError("state_jump", f"must be a probability, got {self.state_jump}")
+        if self.contest_frames < 1:
+            raise InputError("contest_frames", f"must be at least 1, got {self.contest_frames}")
+        if self.margin_every < 1 or self.margin_window < 1:
+            raise InputError("margin_every/margin_window",
+                             f"must be at least 1, got {self.margin_every} and {self.margin_window}")
+        if len(self.walk_speeds) != 2 or not 0 <= self.walk_speeds[0] < self.walk_speeds[1]:
+            raise InputError("walk_speeds", f"expected two speeds 0 <= low < high in m/s, got {self.walk_speeds!r}")
+        if not self.fps > 0:
+            raise InputError("fps", f"must be a positive frame rate, got {self.fps}")
+        if self.scale is not None and not self.scale > 0:
+            raise InputError("scale", f"must be a positive factor, got {self.scale!r}")
+        if len(self.scale_range) != 2 or not 0 < self.scale_range[0] <= 1.0 <= self.scale_range[1]:
+            raise InputError("scale_range", f"expected (low, high) with 0 < low <= 1 <= high, got {self.scale_range!r}")
+        # Store every value as its field's type (a JSON round trip gives lists, callers ints).
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if value is None and field.type.endswith(" | None"):
+                continue
+            object.__setattr__(self, field.name, _AS_TYPE[field.type.removesuffix(" | None")](value))
+
+    @property
+    def initial_layers(self) -> int:
+        """Layers of each annealing run when (re-)initialising: ``init_layers``, else ``n_layers``."""
+        return self.n_layers if self.init_layers is None else self.init_layers
+
+
+_AS_TYPE = {"int": int, "float": float, "tuple[float, float]": lambda pair: tuple(map(float, pair))}
+
+
 class AnnealedParticleFilter:
     """Track one person's 3D pose in a sequence of binary silhouettes from one camera.
 
@@ -191,56 +333,8 @@ class AnnealedParticleFilter:
         ``transmat_ (S, S)``, ``means_ (S, K)``, ``covars_ (S, K, K)`` (or ``(S, K)`` diagonal).
     camera : the camera that saw the silhouettes.
     stature : the person's height in metres (cone radii, initial sanity check).
-    n_layers, n_particles : annealing layers and particles per layer (the paper: 10 × 256).
-    survival_rate : fraction of particles each layer keeps (Deutscher's α).
+    settings : the :class:`TrackerSettings` (default: the documented defaults).
     random_state : seed or ``numpy.random.Generator``.
-    pull : κ, how far a particle's coefficients move toward its HMM state's mean per frame.
-    dynamics_noise : σ_dyn, the per-frame coefficient noise in units of the state's std.
-    root_noise, heading_noise : per-frame noise of the root (metres) and heading (radians).
-    diffusion : layer-1 diffusion, as a multiple of the per-frame noises above.
-    diffusion_decay : factor by which the diffusion shrinks from one layer to the next.
-    velocity_damping : fraction of the last frame's root and heading change carried forward.
-    init_layers : layers of each annealing run when (re-)initialising (default ``n_layers``).
-    init_headings : heading sectors searched when (re-)initialising, one annealing run each.
-    init_root_spread : std of the initial root around the back-projected foot point, metres.
-    wide_noise, init_wide_noise : extra coefficient noise per frame and in the layers'
-        diffusion (scaled like it), as a multiple of the whole motion's standard deviation,
-        while tracking and when (re-)initialising: the states' own covariances are often
-        tiny, and a pose beyond them must stay reachable.
-    state_jump : probability that a particle's HMM state jumps to any state (by the entry
-        distribution) instead of following ``transmat_``.
-    recover_below, recover_rise, recover_after : try re-initialising after ``recover_after``
-        frames in a row whose confidence is below ``recover_below`` or whose cost is above
-        ``recover_rise`` × this track's usual cost (10th percentile over the last 30 frames);
-        keep the re-initialised particles only if their estimate fits the silhouette better,
-        else wait twice as long before the next try.
-    mode_separation, rival_ratio, contest_frames : two headings more than ``mode_separation``
-        radians apart are different modes (mirror image, front/back). When an initialisation
-        finds a second mode whose cost is within ``rival_ratio`` × the best's, or a recovery
-        finds a better fit in a mode other than the track's, both are tracked side by side
-        for ``contest_frames`` frames and the one with the lower summed cost is kept.
-    working_width : width of the likelihood's internal maps (see :class:`Observation`).
-    opening : side of the square the silhouettes are opened with (``open_size`` of
-        :meth:`Observation.from_silhouette`; 0: not opened).
-    margin : how far (pixels of the silhouettes) they reach beyond the body's outline (see
-        :attr:`Observation.margin`); None (the default) estimates it from the track: the
-        median :func:`~pipeline.vision.body_model.outline_offset` of the last
-        ``margin_window`` trusted estimates, measured every ``margin_every`` frames, starting
-        from ``margin_start``, within [0, ``max_margin``]. Background subtraction on
-        compressed video leaves about 0.5–1.5 px; an exact mask 0.
-    scale : the person's size against the model's poses and ``stature`` (the pose, cones and
-        stature are all multiplied by it; default 1: the model's size); None estimates it from
-        the track like the margin: every ``margin_every`` frames with a trusted estimate, the height of
-        the silhouette (without its margin) above the floor point under it, over the same
-        height of the estimated pose drawn as the cone body, times the scale in use; the
-        median of the last ``margin_window`` measurements, within ``scale_range``. A model
-        trained on one person and a camera watching another sees a taller or shorter body,
-        which otherwise looks nearer or farther and fits worse.
-    walk_prior, walk_speeds, fps : when the tracked root has moved faster than
-        ``walk_speeds[0]`` m/s over the last 15 frames (fully from ``walk_speeds[1]``), the
-        annealing cost gains ``walk_prior × sin²(heading − direction of travel)``: people
-        face the way they walk (or walk straight back), which a silhouette seen from the
-        front hardly shows. ``fps`` is the frame rate of the silhouettes.
     body : a :class:`ConeBodyModel` to use instead of the default one of ``stature``.
 
     Attributes
@@ -250,68 +344,14 @@ class AnnealedParticleFilter:
     likelihood : the :class:`Likelihood` the particles are weighed with.
     """
 
-    def __init__(self, pca, hmm, camera: Camera, stature: float = 1.75, n_layers: int = 10,
-                 n_particles: int = 256, survival_rate: float = 0.5, random_state=None, *,
-                 pull: float = 0.3, dynamics_noise: float = 0.5, root_noise: float = 0.03,
-                 heading_noise: float = 0.06, diffusion: float = 1.5, diffusion_decay: float = 0.75,
-                 velocity_damping: float = 0.7, wide_noise: float = 0.0, state_jump: float = 0.02,
-                 init_layers: int | None = None, init_headings: int = 8, init_root_spread: float = 0.15,
-                 init_wide_noise: float = 0.3, recover_below: float = 0.45, recover_rise: float = 1.4,
-                 recover_after: int = 3, mode_separation: float = np.pi / 3, rival_ratio: float = 1.15,
-                 contest_frames: int = 8, working_width: int = 160, opening: int = 3,
-                 margin: float | None = None, margin_start: float = 0.5, margin_every: int = 3,
-                 margin_window: int = 15, max_margin: float = 3.0, scale: float | None = 1.0,
-                 scale_range: tuple[float, float] = (0.85, 1.2), walk_prior: float = 0.3,
-                 walk_speeds: tuple[float, float] = (0.6, 0.9), fps: float = 30.0, body: ConeBodyModel | None = None):
-        if n_layers < 1:
-            raise InputError("n_layers", f"must be at least 1, got {n_layers}")
-        if n_particles < 2:
-            raise InputError("n_particles", f"must be at least 2, got {n_particles}")
-        if not 0.0 < survival_rate < 1.0:
-            raise InputError("survival_rate", f"must be between 0 and 1 (exclusive), got {survival_rate}")
+    def __init__(self, pca, hmm, camera: Camera, stature: float = 1.75, settings: TrackerSettings | None = None,
+                 random_state=None, *, body: ConeBodyModel | None = None):
         if not stature > 0:
             raise InputError("stature", f"must be a positive height in metres, got {stature}")
         self.pca, self.hmm, self.camera = pca, hmm, camera
         self.stature = float(stature)
-        self.n_layers, self.n_particles, self.survival_rate = int(n_layers), int(n_particles), float(survival_rate)
+        self.settings = settings if settings is not None else TrackerSettings()
         self.random_state = random_state
-        self.pull, self.dynamics_noise = float(pull), float(dynamics_noise)
-        self.root_noise, self.heading_noise = float(root_noise), float(heading_noise)
-        self.diffusion, self.diffusion_decay = float(diffusion), float(diffusion_decay)
-        self.velocity_damping = float(velocity_damping)
-        self.init_layers = self.n_layers if init_layers is None else int(init_layers)
-        if init_headings < 1:
-            raise InputError("init_headings", f"must be at least 1, got {init_headings}")
-        self.init_headings = int(init_headings)
-        self.init_root_spread = float(init_root_spread)
-        self.wide_noise, self.init_wide_noise = float(wide_noise), float(init_wide_noise)
-        if not 0.0 <= state_jump <= 1.0:
-            raise InputError("state_jump", f"must be a probability, got {state_jump}")
-        self.state_jump = float(state_jump)
-        self.recover_below, self.recover_after = float(recover_below), int(recover_after)
-        self.recover_rise = float(recover_rise)
-        if contest_frames < 1:
-            raise InputError("contest_frames", f"must be at least 1, got {contest_frames}")
-        self.mode_separation, self.rival_ratio = float(mode_separation), float(rival_ratio)
-        self.contest_frames = int(contest_frames)
-        self.working_width = int(working_width)
-        self.opening = int(opening)
-        self.margin = None if margin is None else float(margin)
-        if margin_every < 1 or margin_window < 1:
-            raise InputError("margin_every/margin_window", f"must be at least 1, got {margin_every} and {margin_window}")
-        self.margin_start, self.max_margin = float(margin_start), float(max_margin)
-        self.margin_every, self.margin_window = int(margin_every), int(margin_window)
-        if len(walk_speeds) != 2 or not 0 <= walk_speeds[0] < walk_speeds[1]:
-            raise InputError("walk_speeds", f"expected two speeds 0 <= low < high in m/s, got {walk_speeds!r}")
-        if not fps > 0:
-            raise InputError("fps", f"must be a positive frame rate, got {fps}")
-        self.walk_prior, self.walk_speeds, self.fps = float(walk_prior), tuple(map(float, walk_speeds)), float(fps)
-        if scale is not None and not scale > 0:
-            raise InputError("scale", f"must be a positive factor, got {scale!r}")
-        if len(scale_range) != 2 or not 0 < scale_range[0] <= 1.0 <= scale_range[1]:
-            raise InputError("scale_range", f"expected (low, high) with 0 < low <= 1 <= high, got {scale_range!r}")
-        self.scale = None if scale is None else float(scale)
-        self.scale_range = tuple(map(float, scale_range))
         self._base_body = body if body is not None else ConeBodyModel(self.stature)
         self.body = self._base_body
         self.likelihood = Likelihood(self.body)
@@ -354,7 +394,8 @@ class AnnealedParticleFilter:
         # Particles move along transmat_, or with probability state_jump to any state by the
         # entry distribution: a trained transmat_ is often nearly deterministic, and a track
         # that took a wrong branch would otherwise never reach the right states again.
-        moves = (1.0 - self.state_jump) * transmat / transmat.sum(axis=1, keepdims=True) + self.state_jump * entry
+        jump = self.settings.state_jump
+        moves = (1.0 - jump) * transmat / transmat.sum(axis=1, keepdims=True) + jump * entry
         self._cumulative = np.cumsum(moves, axis=1)
         self.n_components, self.n_states = k, n_states
 
@@ -367,7 +408,7 @@ class AnnealedParticleFilter:
         self._low_frames = 0  # tracked frames in a row with a poor estimate
         self._cost = 1.0  # cost of the last estimate
         self._absent = 0  # empty frames in a row
-        self._patience = self.recover_after
+        self._patience = self.settings.recover_after
         self._costs: deque[float] = deque(maxlen=30)  # cost of each frame's estimate
         self._velocity = np.zeros(2)
         self._turn = 0.0
@@ -376,23 +417,23 @@ class AnnealedParticleFilter:
         self._scores = [0.0, 0.0]  # summed costs of the current particles and the rival
         self._handicaps = [1.0, 1.0]  # factors on those sums when they are compared
         self._contest_left = 0  # frames left in the contest
-        self._margin = self.margin_start if self.margin is None else self.margin
-        self._sizes: deque[float] = deque(maxlen=self.margin_window)  # measured scales
-        self._set_scale(1.0 if self.scale is None else self.scale)
-        self._offsets: deque[float] = deque(maxlen=self.margin_window)  # measured silhouette margins
+        self._margin = self.settings.margin_start if self.settings.margin is None else self.settings.margin
+        self._sizes: deque[float] = deque(maxlen=self.settings.margin_window)  # measured scales
+        self._set_scale(1.0 if self.settings.scale is None else self.settings.scale)
+        self._offsets: deque[float] = deque(maxlen=self.settings.margin_window)  # measured silhouette margins
         self._tracked_frames = 0
         self._roots: deque[np.ndarray] = deque(maxlen=15)
         self._walk_weight, self._walk_direction = 0.0, 0.0
-        self.root = np.zeros((self.n_particles, 2))
-        self.heading = np.zeros(self.n_particles)
-        self.coefficients = np.zeros((self.n_particles, self.n_components))
-        self.states = np.zeros(self.n_particles, dtype=np.intp)
-        self.weights = np.full(self.n_particles, 1.0 / self.n_particles)
+        self.root = np.zeros((self.settings.n_particles, 2))
+        self.heading = np.zeros(self.settings.n_particles)
+        self.coefficients = np.zeros((self.settings.n_particles, self.n_components))
+        self.states = np.zeros(self.settings.n_particles, dtype=np.intp)
+        self.weights = np.full(self.settings.n_particles, 1.0 / self.settings.n_particles)
 
     def step(self, silhouette: np.ndarray) -> TrackResult:
         """Track one frame: ``silhouette`` ``(H, W)`` bool at the camera's size → :class:`TrackResult`."""
-        obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.working_width,
-                                          open_size=self.opening, margin=self.current_margin)
+        obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.settings.working_width,
+                                          open_size=self.settings.opening, margin=self.current_margin)
         if obs.empty:
             if self._initialised:
                 self._predict()
@@ -403,7 +444,7 @@ class AnnealedParticleFilter:
             self._rival = None
             self._roots.clear()
             return self._nobody()
-        if not self._initialised or self._absent >= self.recover_after:
+        if not self._initialised or self._absent >= self.settings.recover_after:
             self._costs.clear()
             self._roots.clear()
             result = self._initialise_on(obs)
@@ -419,10 +460,10 @@ class AnnealedParticleFilter:
         self._costs.append(self._cost)
         self._update_walk(result)
         self._tracked_frames += 1
-        if self._tracked_frames % self.margin_every == 0:
-            if self.margin is None:
+        if self._tracked_frames % self.settings.margin_every == 0:
+            if self.settings.margin is None:
                 self._measure_margin(silhouette, obs, result)
-            if self.scale is None:
+            if self.settings.scale is None:
                 self._measure_scale(silhouette, result)
         return result
 
@@ -464,17 +505,18 @@ class AnnealedParticleFilter:
         its rival, so that a better fit in one frame does not turn the person round for good.
         """
         runs = []
-        for centre in np.linspace(-np.pi, np.pi, self.init_headings, endpoint=False):
-            self._scatter(obs, centre, np.pi / self.init_headings)
-            cost = self._anneal(obs, self.init_layers, self.init_wide_noise)
+        for centre in np.linspace(-np.pi, np.pi, self.settings.init_headings, endpoint=False):
+            self._scatter(obs, centre, np.pi / self.settings.init_headings)
+            cost = self._anneal(obs, self.settings.initial_layers, self.settings.init_wide_noise)
             runs.append((cost, _circular_mean(self.heading, self.weights), self._particles()))
         runs.sort(key=lambda run: run[0])
         best_cost, best_heading, best = runs[0]
+        separation = self.settings.mode_separation
         if around is None:
-            others = [run for run in runs[1:] if abs(features.wrap_angle(run[1] - best_heading)) > self.mode_separation]
-            others = [run for run in others[:1] if run[0] <= self.rival_ratio * best_cost]
-        elif abs(features.wrap_angle(best_heading - around)) > self.mode_separation:
-            others = [run for run in runs[1:] if abs(features.wrap_angle(run[1] - around)) <= self.mode_separation][:1]
+            others = [run for run in runs[1:] if abs(features.wrap_angle(run[1] - best_heading)) > separation]
+            others = [run for run in others[:1] if run[0] <= self.settings.rival_ratio * best_cost]
+        elif abs(features.wrap_angle(best_heading - around)) > separation:
+            others = [run for run in runs[1:] if abs(features.wrap_angle(run[1] - around)) <= separation][:1]
         else:
             others = []
         rival = None
@@ -486,10 +528,10 @@ class AnnealedParticleFilter:
         self._settle(obs)
         self._initialised = True
         self._low_frames = 0
-        self._patience = self.recover_after
+        self._patience = self.settings.recover_after
         # Turning the person round on a recovery must pay for itself: the new mode's costs
         # count rival_ratio times.
-        self._begin_contest(rival, 1.0 if around is None else self.rival_ratio)
+        self._begin_contest(rival, 1.0 if around is None else self.settings.rival_ratio)
         return self._last
 
     def _settle(self, obs: Observation) -> TrackResult:
@@ -502,7 +544,7 @@ class AnnealedParticleFilter:
     def _follow(self, obs: Observation) -> TrackResult:
         """Track one frame with the current particles: predict, anneal, estimate."""
         self._predict()
-        self._anneal(obs, self.n_layers, self.wide_noise)
+        self._anneal(obs, self.settings.n_layers, self.settings.wide_noise)
         result = self._estimate(obs)
         self._update_velocity(result)
         return result
@@ -515,7 +557,7 @@ class AnnealedParticleFilter:
         self._rival = rival
         if rival is not None:
             self._scores, self._handicaps = [self._cost, rival.cost], [handicap, 1.0]
-            self._contest_left = self.contest_frames
+            self._contest_left = self.settings.contest_frames
             self._take_lead()
 
     def _take_lead(self) -> bool:
@@ -552,9 +594,9 @@ class AnnealedParticleFilter:
 
     def _is_low(self, confidence: float, cost: float) -> bool:
         """Whether a frame's estimate is poor: low ``confidence``, or ``cost`` well above this track's usual."""
-        if confidence < self.recover_below:
+        if confidence < self.settings.recover_below:
             return True
-        return len(self._costs) >= 5 and cost > self.recover_rise * float(np.percentile(self._costs, 10))
+        return len(self._costs) >= 5 and cost > self.settings.recover_rise * float(np.percentile(self._costs, 10))
 
     def _try_recovery(self, obs: Observation, tracked: TrackResult) -> TrackResult:
         """Re-initialise on ``obs``; keep whichever of the new and the tracked estimate fits better.
@@ -593,9 +635,9 @@ class AnnealedParticleFilter:
 
     def _scatter(self, obs: Observation, heading: float, heading_spread: float) -> None:
         """Spread the particles around the person the silhouette shows, facing ``heading ± heading_spread``."""
-        n, rng = self.n_particles, self._rng
+        n, rng = self.settings.n_particles, self._rng
         foot = self.camera.back_project_floor(obs.bottom_centre)
-        spread = self.init_root_spread
+        spread = self.settings.init_root_spread
         if not self._plausible_height(foot, obs.pixel_height):
             spread *= 3.0
         self.root = foot[[0, 2]] + spread * rng.standard_normal((n, 2))
@@ -617,7 +659,7 @@ class AnnealedParticleFilter:
         """Noise ``(P, K)`` with covariance ``amount²`` × the whole motion's covariance."""
         if amount == 0.0:
             return 0.0
-        z = self._rng.standard_normal((self.n_particles, self.n_components))
+        z = self._rng.standard_normal((self.settings.n_particles, self.n_components))
         return amount * (z @ self._total_chol.T)
 
     def _state_noise(self, states: np.ndarray, scale: float) -> np.ndarray:
@@ -627,7 +669,7 @@ class AnnealedParticleFilter:
 
     def _predict(self) -> None:
         """Resample by the last weights and move every particle one frame with the dynamics."""
-        n, rng = self.n_particles, self._rng
+        n, rng = self.settings.n_particles, self._rng
         keep = systematic_resample(self.weights, rng)
         self.root, self.heading = self.root[keep], self.heading[keep]
         self.coefficients, states = self.coefficients[keep], self.states[keep]
@@ -635,18 +677,19 @@ class AnnealedParticleFilter:
         draw = rng.random(n)
         states = np.minimum(np.count_nonzero(self._cumulative[states] < draw[:, None], axis=1), self.n_states - 1)
         self.states = states
-        self.coefficients = (self.coefficients + self.pull * (self._means[states] - self.coefficients)
-                             + self._state_noise(states, self.dynamics_noise) + self._wide_noise(self.wide_noise))
-        self.root = self.root + self._velocity + self.root_noise * rng.standard_normal((n, 2))
-        self.heading = self.heading + self._turn + self.heading_noise * rng.standard_normal(n)
+        self.coefficients = (self.coefficients + self.settings.pull * (self._means[states] - self.coefficients)
+                             + self._state_noise(states, self.settings.dynamics_noise)
+                             + self._wide_noise(self.settings.wide_noise))
+        self.root = self.root + self._velocity + self.settings.root_noise * rng.standard_normal((n, 2))
+        self.heading = self.heading + self._turn + self.settings.heading_noise * rng.standard_normal(n)
         self.weights = np.full(n, 1.0 / n)
 
     def _diffuse(self, scale: float, wide: float) -> None:
-        n, rng = self.n_particles, self._rng
-        self.coefficients = (self.coefficients + self._state_noise(self.states, scale * self.dynamics_noise)
+        n, rng = self.settings.n_particles, self._rng
+        self.coefficients = (self.coefficients + self._state_noise(self.states, scale * self.settings.dynamics_noise)
                              + self._wide_noise(scale * wide))
-        self.root = self.root + (scale * self.root_noise) * rng.standard_normal((n, 2))
-        self.heading = self.heading + (scale * self.heading_noise) * rng.standard_normal(n)
+        self.root = self.root + (scale * self.settings.root_noise) * rng.standard_normal((n, 2))
+        self.heading = self.heading + (scale * self.settings.heading_noise) * rng.standard_normal(n)
 
     def _anneal(self, obs: Observation, n_layers: int, wide: float) -> float:
         """Run ``n_layers`` annealing layers on ``obs``; leaves the final layer's weights.
@@ -654,12 +697,12 @@ class AnnealedParticleFilter:
         ``wide``: the whole-motion noise of the layer-1 diffusion (see ``wide_noise``).
         Returns the final layer's weighted mean cost.
         """
-        scale = self.diffusion
+        scale = self.settings.diffusion
         for layer in range(n_layers):
             cost = self.likelihood(self.poses(self.root, self.heading, self.coefficients), obs)
             if self._walk_weight > 0:
                 cost = cost + self._walk_weight * np.sin(self.heading - self._walk_direction) ** 2
-            beta = survival_beta(cost, self.survival_rate)
+            beta = survival_beta(cost, self.settings.survival_rate)
             w = np.exp(-beta * (cost - cost.min()))
             self.weights = w / w.sum()
             if layer < n_layers - 1:
@@ -667,7 +710,7 @@ class AnnealedParticleFilter:
                 self.root, self.heading = self.root[keep], self.heading[keep]
                 self.coefficients, self.states = self.coefficients[keep], self.states[keep]
                 self._diffuse(scale, wide)
-                scale *= self.diffusion_decay
+                scale *= self.settings.diffusion_decay
         return float(self.weights @ cost)
 
     def _estimate(self, obs: Observation) -> TrackResult:
@@ -691,12 +734,13 @@ class AnnealedParticleFilter:
         widening and a nearer, larger body, so the offset measured at the fitted pose lies
         between the margin in use and the true one; repeated, the estimate converges to it.
         """
-        if result.confidence < self.recover_below or self._rival is not None:
+        if result.confidence < self.settings.recover_below or self._rival is not None:
             return
-        offset = outline_offset(silhouette, result.pose, self.camera, self._scale * self.stature, self.opening, obs.bbox)
+        offset = outline_offset(silhouette, result.pose, self.camera, self._scale * self.stature, self.settings.opening,
+                                obs.bbox)
         if np.isfinite(offset):
             self._offsets.append(offset)
-            self._margin = float(np.clip(np.median(self._offsets), 0.0, self.max_margin))
+            self._margin = float(np.clip(np.median(self._offsets), 0.0, self.settings.max_margin))
 
     def _measure_scale(self, silhouette: np.ndarray, result: TrackResult) -> None:
         """Update the scale estimate: the median of recent silhouette statures over the estimate's.
@@ -705,13 +749,13 @@ class AnnealedParticleFilter:
         to its top, so an error of the estimate along the line of sight does not enter; the
         margin is taken off the observed silhouette. Only trusted frames count, as for the margin.
         """
-        if result.confidence < self.recover_below or self._rival is not None:
+        if result.confidence < self.settings.recover_below or self._rival is not None:
             return
-        seen = _silhouette_stature(open_silhouette(silhouette, self.opening), self.camera, self._margin)
+        seen = _silhouette_stature(open_silhouette(silhouette, self.settings.opening), self.camera, self._margin)
         drawn = _silhouette_stature(project_silhouette(result.pose, self.camera, self._scale * self.stature), self.camera)
         if np.isfinite(seen) and np.isfinite(drawn) and drawn > 0:
             self._sizes.append(self._scale * seen / drawn)
-            self._set_scale(float(np.clip(np.median(self._sizes), *self.scale_range)))
+            self._set_scale(float(np.clip(np.median(self._sizes), *self.settings.scale_range)))
 
     def _set_scale(self, scale: float) -> None:
         """Use ``scale``: the poses and the cones (radii ∝ stature) of a person ``scale`` × the model's size."""
@@ -725,15 +769,15 @@ class AnnealedParticleFilter:
         self._walk_weight = 0.0
         if len(self._roots) == self._roots.maxlen:
             travel = self._roots[-1] - self._roots[0]
-            speed = np.linalg.norm(travel) / (len(self._roots) - 1) * self.fps
-            low, high = self.walk_speeds
-            self._walk_weight = self.walk_prior * float(np.clip((speed - low) / (high - low), 0.0, 1.0))
+            speed = np.linalg.norm(travel) / (len(self._roots) - 1) * self.settings.fps
+            low, high = self.settings.walk_speeds
+            self._walk_weight = self.settings.walk_prior * float(np.clip((speed - low) / (high - low), 0.0, 1.0))
             self._walk_direction = float(np.arctan2(-travel[1], travel[0]))
 
     def _update_velocity(self, result: TrackResult) -> None:
         if self._last is not None:
-            self._velocity = self.velocity_damping * (result.root - self._last.root)
-            self._turn = self.velocity_damping * float(features.wrap_angle(result.heading - self._last.heading))
+            self._velocity = self.settings.velocity_damping * (result.root - self._last.root)
+            self._turn = self.settings.velocity_damping * float(features.wrap_angle(result.heading - self._last.heading))
         self._last = result
 
     def _nobody(self) -> TrackResult:
