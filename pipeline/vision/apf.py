@@ -201,8 +201,6 @@ class TrackerSettings:
     diffusion : layer-1 diffusion, as a multiple of the per-frame noises above.
     diffusion_decay : factor by which the diffusion shrinks from one layer to the next.
     velocity_damping : fraction of the last frame's root and heading change carried forward.
-    wide_noise : extra coefficient noise per frame while tracking, as a multiple of the whole
-        motion's standard deviation (like ``init_wide_noise``).
     state_jump : probability that a particle's HMM state jumps to any state (by the entry
         distribution) instead of following ``transmat_``.
     init_layers : layers of each annealing run when (re-)initialising (None: ``n_layers``).
@@ -257,7 +255,6 @@ class TrackerSettings:
     diffusion: float = 1.5
     diffusion_decay: float = 0.75
     velocity_damping: float = 0.7
-    wide_noise: float = 0.0
     state_jump: float = 0.02
     init_layers: int | None = None
     init_headings: int = 8
@@ -544,7 +541,7 @@ class AnnealedParticleFilter:
     def _follow(self, obs: Observation) -> TrackResult:
         """Track one frame with the current particles: predict, anneal, estimate."""
         self._predict()
-        self._anneal(obs, self.settings.n_layers, self.settings.wide_noise)
+        self._anneal(obs, self.settings.n_layers)
         result = self._estimate(obs)
         self._update_velocity(result)
         return result
@@ -678,8 +675,7 @@ class AnnealedParticleFilter:
         states = np.minimum(np.count_nonzero(self._cumulative[states] < draw[:, None], axis=1), self.n_states - 1)
         self.states = states
         self.coefficients = (self.coefficients + self.settings.pull * (self._means[states] - self.coefficients)
-                             + self._state_noise(states, self.settings.dynamics_noise)
-                             + self._wide_noise(self.settings.wide_noise))
+                             + self._state_noise(states, self.settings.dynamics_noise))
         self.root = self.root + self._velocity + self.settings.root_noise * rng.standard_normal((n, 2))
         self.heading = self.heading + self._turn + self.settings.heading_noise * rng.standard_normal(n)
         self.weights = np.full(n, 1.0 / n)
@@ -691,10 +687,11 @@ class AnnealedParticleFilter:
         self.root = self.root + (scale * self.settings.root_noise) * rng.standard_normal((n, 2))
         self.heading = self.heading + (scale * self.settings.heading_noise) * rng.standard_normal(n)
 
-    def _anneal(self, obs: Observation, n_layers: int, wide: float) -> float:
+    def _anneal(self, obs: Observation, n_layers: int, wide: float = 0.0) -> float:
         """Run ``n_layers`` annealing layers on ``obs``; leaves the final layer's weights.
 
-        ``wide``: the whole-motion noise of the layer-1 diffusion (see ``wide_noise``).
+        ``wide``: the whole-motion noise of the layer-1 diffusion (``init_wide_noise`` when
+        (re-)initialising; none while tracking).
         Returns the final layer's weighted mean cost.
         """
         scale = self.settings.diffusion
