@@ -99,14 +99,6 @@ def test_placement_is_normalised_to_the_typical_offset(bundle):
     np.testing.assert_allclose(per_take, np.repeat([bundle.info["b_root_offset"]], 3, axis=0), atol=1e-9)
 
 
-def test_stature_normalisation_gives_one_partner_size(takes):
-    bundle = train_model(takes, n_states=3, parameters=TrainingParameters(n_iter=5, normalise_stature=True))
-    statures = [skeleton.height(b) for b in np.split(bundle.b_poses, np.cumsum(bundle.lengths)[:-1])]
-    original = [skeleton.height(t.b.positions) for t in takes]
-    assert np.ptp(original) > 0.05
-    np.testing.assert_allclose(statures, np.mean(original), atol=0.01)
-
-
 def test_training_rejects_mixed_actions(takes):
     push = synthesize("push", takes=1, seed=0, frames=60)
     with pytest.raises(InputError, match="one action"):
@@ -285,6 +277,12 @@ def test_a_file_without_the_newer_parameters_generates_as_it_was_made(tmp_path, 
     _rewrite(path, lambda meta: [meta["parameters"].pop(k) for k in ("n_carried", "velocity_frames")])
     loaded = ModelBundle.load(path)
     assert loaded.parameters.n_carried == 0 and loaded.parameters.velocity_frames == 1
+
+
+def test_a_file_with_a_dropped_training_parameter_still_loads(tmp_path, bundle):
+    path = _bundle_file(tmp_path, bundle)
+    _rewrite(path, lambda meta: meta["parameters"].update(normalise_stature=False))  # written before it was dropped
+    assert ModelBundle.load(path).parameters == bundle.parameters
 
 
 def test_file_is_loaded_without_pickle(tmp_path, bundle):

@@ -22,9 +22,10 @@ Training follows the paper's steps (§4.1), for ONE action:
 B is expressed in A's *reference frame*: A's root and A's heading low-passed over about a
 second (:func:`smooth_heading`), rather than A's instantaneous shoulder line, which turns by
 10-30 degrees as A reaches out (and jitters with a depth sensor) and would swing B about at a
-metre's distance. Where each training pair happened to stand, and how tall each partner was,
-is not told by A's motion, so B's frames are normalised to the action's typical standing
-offset and (canonical body) stature (:class:`TrainingParameters`). These choices, and the
+metre's distance. Where each training pair happened to stand is not told by A's motion, so
+B's frames are normalised to the action's typical standing offset (:class:`TrainingParameters`;
+scaling each B to the partners' mean stature was tried and dropped: no lower error, worse
+contact). These choices, and the
 trellis weights, were chosen by cross-validation on training data (docs/models.md).
 
 Generation places the friend back in the world with A's root and reference heading per frame.
@@ -80,8 +81,6 @@ class TrainingParameters:
         that defines the frame B is expressed and placed in (0: A's raw per-frame heading).
     normalise_placement : replace each training take's mean standing offset of B (in A's
         frame) by the action's mean, keeping the motion about it.
-    normalise_stature : scale each training take's B about its feet to the action's mean
-        stature of B (joint sets with head and ankles only; others are left as they are).
     n_candidates, n_carried, continuity_weight, velocity_weight, timeline_weight,
         blend_frames : the trellis's (see :class:`pipeline.models.trellis.TrellisGenerator`).
 
@@ -99,7 +98,6 @@ class TrainingParameters:
     velocity_frames: int = 1
     heading_smoothing_s: float = 1.0
     normalise_placement: bool = True
-    normalise_stature: bool = False
     n_candidates: int = 64
     n_carried: int = 8
     continuity_weight: float = 1.0
@@ -373,7 +371,10 @@ class ModelBundle:
             raise InputError(path, f"model bundle version {version!r} is not supported: this software reads "
                                    f"version {VERSION} and older; retrain the model or upgrade")
         try:
-            parameters = TrainingParameters(**(_LEGACY_PARAMETERS | meta["parameters"]))
+            stored = _LEGACY_PARAMETERS | meta["parameters"]
+            for name in _RETIRED_PARAMETERS:
+                stored.pop(name, None)
+            parameters = TrainingParameters(**stored)
             joints = tuple(meta["joints"])
             bundle = cls(
                 action=str(meta["action"]), joints=joints, fps=float(meta["fps"]),
@@ -400,6 +401,9 @@ _OWN_META = {"format", "version", "action", "joints", "fps", "n_states", "compon
 #: Training parameters added after the first bundles were written, with the values that
 #: reproduce those bundles' generation (a file that lacks a field was made without it).
 _LEGACY_PARAMETERS = {"n_carried": 0, "velocity_frames": 1}
+#: Training parameters since dropped that files written before still carry: they only changed
+#: the training, whose result the file holds, so they are ignored.
+_RETIRED_PARAMETERS = ("normalise_stature",)
 
 
 class OnlineFriend:
@@ -522,25 +526,6 @@ def _normalise_placement(b_takes: list[np.ndarray], joints) -> list[np.ndarray]:
     return out
 
 
-def _normalise_stature(b_takes: list[np.ndarray], b_world: list[np.ndarray], joints) -> list[np.ndarray]:
-    """Scale each take's B (in A's frame) about its root on the floor to the takes' mean stature.
-
-    Partners differ in height by up to 35 cm in the synthesised data; the friend is a virtual
-    character of typical build. Only for the canonical joint set, whose stature is measured by
-    :func:`pipeline.skeleton.height`.
-    """
-    if tuple(joints) != skeleton.JOINTS:
-        return b_takes
-    statures = np.array([skeleton.height(b) for b in b_world])
-    typical = float(np.average(statures, weights=[len(b) for b in b_takes]))
-    out = []
-    for b, stature in zip(b_takes, statures):
-        root = features.root_position(b, joints)
-        foot = np.stack([root[:, 0], np.zeros(len(b)), root[:, 1]], axis=-1)[:, None, :]
-        out.append(foot + (b - foot) * (typical / stature))
-    return out
-
-
 def train_model(interactions: list[Interaction], n_states: int | None = None, seed: int = 0,
                 parameters: TrainingParameters | None = None, source: str = "") -> ModelBundle:
     """Train one action's bundle from two-person takes (see the module docstring for the steps).
@@ -557,8 +542,6 @@ def train_model(interactions: list[Interaction], n_states: int | None = None, se
     action, joints, fps = _check(interactions)
     a_local = np.concatenate([features.to_body_frame(it.a.positions, joints)[0] for it in interactions])
     b_takes = [_in_reference_frame(it, joints, fps, parameters.heading_smoothing_s) for it in interactions]
-    if parameters.normalise_stature:
-        b_takes = _normalise_stature(b_takes, [it.b.positions for it in interactions], joints)
     if parameters.normalise_placement:
         b_takes = _normalise_placement(b_takes, joints)
     b_local = np.concatenate(b_takes)
