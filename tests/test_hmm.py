@@ -171,30 +171,6 @@ def test_underflowing_scaled_recursion_falls_back_to_the_log_domain():
     assert xi_sum == pytest.approx(np.array([[4.0, 0.0], [0.0, 0.0]]), abs=1e-9)
 
 
-def test_forward_filter_matches_the_batch_recursion():
-    model = known_model("full")
-    X, _ = model.sample(120, random_state=3)
-    online = model.filter()
-    assert online.predict_next() == pytest.approx(model.startprob_)
-    for t, x in enumerate(X):
-        posterior = online.update(x)
-        assert posterior.sum() == pytest.approx(1.0)
-        if t == 59:
-            _, smoothed = model.score_samples(X[:60])
-            assert posterior == pytest.approx(smoothed[-1], abs=1e-10)  # filtered = smoothed at the end
-            assert online.loglik == pytest.approx(model.score(X[:60]), rel=1e-10)
-    assert online.loglik == pytest.approx(model.score(X), rel=1e-10)
-    assert online.n_frames == 120
-    assert online.predict_next() == pytest.approx(online.posterior @ model.transmat_)
-    assert np.exp(online.log_posterior) == pytest.approx(online.posterior)
-    online.reset()
-    assert online.loglik == 0.0 and online.n_frames == 0
-    online.update(X[0])
-    assert online.loglik == pytest.approx(model.score(X[:1]))
-    with pytest.raises(InputError, match="x"):
-        online.update(X[:2])
-
-
 def test_sample_draws_from_the_model():
     model = known_model("diag", n_states=3, n_dims=2)
     X, states = model.sample(4000, random_state=0)

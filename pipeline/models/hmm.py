@@ -4,8 +4,8 @@ The model of dynamics of the paper: λ = (A, B, π) with ``S`` hidden states, a 
 matrix ``A`` (``transmat_``), initial distribution ``π`` (``startprob_``) and one Gaussian
 per state (``means_``, ``covars_``). The interface follows hmmlearn's ``GaussianHMM``
 (``fit``/``score``/``predict``/``decode``/``sample``, ``lengths`` for many sequences) and
-gives the same numbers on the same parameters; it adds an online forward filter for
-tracking and array serialisation for ``.npz`` model files.
+gives the same numbers on the same parameters; it adds array serialisation for ``.npz``
+model files.
 
 How the numbers are computed
 ----------------------------
@@ -374,8 +374,7 @@ class GaussianHMM:
     transmat_ : (S, S) transition probabilities, rows sum to one.
     means_ : (S, D) state means.
     covars_ : (S, D, D) for ``"full"``, (S, D) for ``"diag"``.
-    loglik_history_ : list of the total log-likelihood entering each EM iteration
-        (``monitor_history_`` is the same list).
+    loglik_history_ : list of the total log-likelihood entering each EM iteration.
     n_iter_ : iterations run; converged_ : whether ``tol`` stopped it.
     """
 
@@ -399,10 +398,6 @@ class GaussianHMM:
         self.random_state = random_state
         self.warm_start = warm_start
         self.loglik_history_: list[float] = []
-
-    @property
-    def monitor_history_(self) -> list[float]:
-        return self.loglik_history_
 
     @property
     def n_features(self) -> int:
@@ -568,10 +563,6 @@ class GaussianHMM:
         X = as_frames(X)
         return -2.0 * self.score(X, lengths) + self.n_parameters() * np.log(len(X))
 
-    def filter(self) -> "ForwardFilter":
-        """An online forward filter over the current parameters."""
-        return ForwardFilter(self)
-
     # -- parameters and serialisation --------------------------------------------------------
 
     def _check_hyperparameters(self) -> None:
@@ -642,57 +633,6 @@ class GaussianHMM:
         except InputError as error:
             raise InputError(array_key(prefix, error.source.rstrip("_")), error.problem) from None
         return model
-
-
-class ForwardFilter:
-    """Online forward recursion: the state posterior after each new frame.
-
-    Uses the model's parameters as they were when the filter was made.
-
-    Attributes
-    ----------
-    log_posterior : (S,) log ``P(state_t | x_1..x_t)``; before the first frame, log ``startprob_``.
-    loglik : cumulative log-likelihood ``log p(x_1..x_t)`` (nats); 0 before the first frame.
-    n_frames : frames seen since the last :meth:`reset`.
-    """
-
-    def __init__(self, model: GaussianHMM):
-        self._model = model
-        self._startprob, self._transmat, means, _ = model._parameters()
-        self._n_dims = means.shape[1]
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget all frames."""
-        with np.errstate(divide="ignore"):
-            self.log_posterior = np.log(self._startprob)
-        self.loglik = 0.0
-        self.n_frames = 0
-
-    @property
-    def posterior(self) -> np.ndarray:
-        """(S,) ``P(state_t | x_1..x_t)``."""
-        return np.exp(self.log_posterior)
-
-    def predict_next(self) -> np.ndarray:
-        """(S,) distribution of the next state given the frames so far (``startprob_`` at first)."""
-        if self.n_frames == 0:
-            return self._startprob.copy()
-        return self.posterior @ self._transmat
-
-    def update(self, x) -> np.ndarray:
-        """Take frame ``x (D,)``; return the new posterior ``(S,)``."""
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self._n_dims,):
-            raise InputError("x", f"expected one frame of shape ({self._n_dims},), got {x.shape}")
-        log_b = self._model._log_emission(as_frames(x[None, :], "x"))[0]
-        with np.errstate(divide="ignore"):
-            log_joint = np.log(self.predict_next()) + log_b
-        step = logsumexp(log_joint)
-        self.log_posterior = log_joint - step
-        self.loglik += float(step)
-        self.n_frames += 1
-        return self.posterior
 
 
 def floor_covariances(covars: np.ndarray, floor: float, covariance_type: str) -> np.ndarray:
