@@ -94,18 +94,13 @@ def _grid(n: int) -> np.ndarray:
     return (np.arange(n) + 0.5) / n
 
 
-def project_vertices(poses: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """World poses ``(..., J, 3)`` → pixels ``(..., J, 2)`` and depths ``(..., J)`` in metres.
+def _project(poses, camera):
+    """World poses ``(..., J, 3)`` → pixels with the coordinate first, ``(2, ..., J)``, and depths
+    ``(..., J)`` in metres, clamped to :data:`MIN_DEPTH`.
 
     Written element by element (no matrix product), so one pose and a batch of poses give
-    bit-identical pixels. Depths are clamped to :data:`MIN_DEPTH`.
+    bit-identical pixels.
     """
-    uv, depth = _project(np.asarray(poses, dtype=float), camera)
-    return np.moveaxis(uv, 0, -1), depth
-
-
-def _project(poses, camera):
-    """Pixels with the coordinate first, ``(2, ..., J)``, and depths ``(..., J)``."""
     r, t = camera.rotation, camera.translation
     x, y, z = poses[..., 0], poses[..., 1], poses[..., 2]
     cx = r[0, 0] * x + r[0, 1] * y + r[0, 2] * z + t[0]
@@ -615,11 +610,6 @@ def _nothing(n: int, weights) -> CostTerms:
     """Terms against an empty silhouette: nothing is inside, covered, on an edge or in extent."""
     ones, zeros = np.ones(n), np.zeros(n)
     return CostTerms(ones, zeros, ones.copy(), ones.copy(), _combine(ones, zeros, ones, ones, weights))
-
-
-def cost_terms(poses: np.ndarray, obs: Observation, body: ConeBodyModel) -> CostTerms:
-    """All cost terms of poses ``(P, 14, 3)`` against one observation (see :class:`Likelihood`)."""
-    return Likelihood(body).terms(poses, obs)
 
 
 def cost(poses: np.ndarray, obs: Observation, body: ConeBodyModel) -> np.ndarray:
