@@ -47,21 +47,6 @@ def jerk(positions: np.ndarray, fps: float) -> float:
     return float(np.linalg.norm(third, axis=-1).mean())
 
 
-def root_velocity(positions: np.ndarray, fps: float, joints: tuple[str, ...] = skeleton.JOINTS) -> np.ndarray:
-    """``(T-1,)`` horizontal speed of the root (pelvis, else the first joint), m/s."""
-    root = _root(positions, joints)
-    return np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1) * fps
-
-
-def _root(positions: np.ndarray, joints: tuple[str, ...]) -> np.ndarray:
-    if "left_hip" in joints and "right_hip" in joints:
-        return 0.5 * (positions[:, joints.index("left_hip")] + positions[:, joints.index("right_hip")])
-    for name in ("pelvis", "torso", "neck"):
-        if name in joints:
-            return positions[:, joints.index(name)]
-    return positions[:, 0]
-
-
 def planted_mask(ankle: np.ndarray, floor_height: float, fps: float,
                  height_tolerance: float = 0.02, speed_threshold: float = 0.25) -> np.ndarray:
     """``(T,)`` True where a foot is planted: ankle within ``height_tolerance`` m of its standing
