@@ -21,6 +21,7 @@ import asyncio
 import threading
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
+
 import msgpack
 import numpy as np
 

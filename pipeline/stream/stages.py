@@ -15,20 +15,24 @@ import json
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .. import skeleton
 from ..errors import InputError
 from ..models import features
 from ..vision import video as video_io
+from ..vision.apf import AnnealedParticleFilter, TrackerSettings
 from ..vision.camera import Camera
+from ..vision.render import BodyColours, body_depth, render_body, soft_shadow
 from ..vision.video_background import fit_background
 from .graph import Stage, StageStats, run_graph
 from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
 from .smoothing import StreamingSmoother
+from .tracker_process import ProcessTracker
 
 #: Queue capacity between two stages: small, so the friend never lags far behind the input.
 QUEUE_SIZE = 2
@@ -84,7 +88,7 @@ class PipelineOptions:
         (:class:`TrellisStage`; 0 or lag 0: the tracker's own poses). The friend is generated
         from the tracker's own poses either way, then moved with the smoothed root.
     estimate_size : let the tracker estimate the person's size against the model's from the
-        silhouettes (``AnnealedParticleFilter(scale=None)``) instead of tracking the model's
+        silhouettes (``TrackerSettings(scale=None)``) instead of tracking the model's
         size; off by default (it helps a person of another size, hurts some walks: see
         docs/tracking.md).
     max_frames : process only the first N frames (None: the whole video).
@@ -250,8 +254,6 @@ class RenderStage(Stage):
 
     def __init__(self, camera: Camera, stature: float | None, overlay_skeleton: bool = False,
                  a_stature: float | None = None):
-        from ..vision.render import BodyColours
-
         self.camera = camera
         self.stature = stature  # the friend's
         self.a_stature = a_stature  # the tracked person's (None: from the pose)
@@ -261,8 +263,6 @@ class RenderStage(Stage):
     def _person_depth(self, frame: Frame) -> np.ndarray | None:
         """Depth of the real person over their silhouette: the tracked body's surface where its
         model covers the silhouette, the tracked pelvis depth on the rest of it."""
-        from ..vision.render import body_depth
-
         if frame.silhouette is None or frame.a_pose is None or not np.isfinite(frame.a_pose).all():
             return None
         _, pelvis_depth = self.camera.project(skeleton.pelvis(frame.a_pose))
@@ -271,8 +271,6 @@ class RenderStage(Stage):
         return np.where(frame.silhouette, depth, np.float32(np.inf)).astype(np.float32)
 
     def process(self, frame: Frame) -> list[Frame]:
-        from ..vision.render import render_body, soft_shadow
-
         image = frame.image
         if frame.b_pose is not None and np.isfinite(frame.b_pose).all():
             shadowed = soft_shadow(image, frame.b_pose, self.camera, self.stature)
@@ -288,8 +286,6 @@ class RenderStage(Stage):
 
 def draw_skeleton(image: np.ndarray, pose: np.ndarray, camera: Camera, colour=(60, 220, 60)) -> np.ndarray:
     """The 16 segments of ``pose`` (``(14, 3)`` world) drawn as lines on a copy of ``image``."""
-    import cv2
-
     out = image.copy()
     uv, depth = camera.project(pose)
     for seg in skeleton.SEGMENTS:
@@ -328,17 +324,12 @@ def load_camera(path: str | None, size: tuple[int, int]) -> Camera:
 
 def make_tracker(bundle, camera: Camera, options: PipelineOptions, **overrides):
     """The annealed particle filter with the bundle's single-person PCA + HMM as its dynamics
-    (in a child process when ``options.tracker_process``); ``overrides``: its keyword arguments
-    beyond what the options set (e.g. a fixed ``scale``)."""
-    from .tracker_process import ProcessTracker
-    from ..vision.apf import AnnealedParticleFilter
-
-    settings = dict(stature=bundle.stature or 1.75, n_layers=options.layers, n_particles=options.particles, random_state=options.seed,
-                    scale=None if options.estimate_size else 1.0)
-    settings.update(overrides)
-    if options.tracker_process:
-        return ProcessTracker(bundle.pca_a, bundle.hmm, camera, **settings)
-    return AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, **settings)
+    (in a child process when ``options.tracker_process``); ``overrides``: fields of its
+    :class:`~pipeline.vision.apf.TrackerSettings` beyond what the options set (e.g. a fixed ``scale``)."""
+    settings = replace(TrackerSettings(n_layers=options.layers, n_particles=options.particles,
+                                       scale=None if options.estimate_size else 1.0), **overrides)
+    tracker = ProcessTracker if options.tracker_process else AnnealedParticleFilter
+    return tracker(bundle.pca_a, bundle.hmm, camera, bundle.stature or 1.75, settings, options.seed)
 
 
 def _frames(video_path: Path, size: tuple[int, int], fps: float, max_frames: int | None) -> Iterator[Frame]:
