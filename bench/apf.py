@@ -59,11 +59,13 @@ import numpy as np
 # bench/pipeline.py would shadow the pipeline package.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline import skeleton  # noqa: E402
+from pipeline import (
+    body_frame,  # noqa: E402
+    skeleton,  # noqa: E402
+)
 from pipeline.evaluation import metrics as evaluate  # noqa: E402
 from pipeline.evaluation.scenario import render_scenario, train_demo_model
 from pipeline.mocap.synth import synthesize  # noqa: E402
-from pipeline.models import features  # noqa: E402
 from pipeline.models.hmm import GaussianHMM  # noqa: E402
 from pipeline.models.pca import PCA  # noqa: E402
 from pipeline.vision import video as video_io
@@ -102,7 +104,7 @@ class PerParticleLikelihood:
 
 
 def train_models(takes):
-    local = [features.to_body_frame(t.a.positions)[0].reshape(len(t.a.positions), -1) for t in takes]
+    local = [body_frame.to_body_frame(t.a.positions)[0].reshape(len(t.a.positions), -1) for t in takes]
     pca = PCA(0.95).fit(np.concatenate(local))
     hmm = GaussianHMM(n_states=N_STATES, init="kmeans", random_state=SEED)
     hmm.fit(pca.transform(np.concatenate(local)), lengths=[len(x) for x in local])
@@ -160,13 +162,13 @@ def run_case(size, pca, hmm, truth, stature):
 
 def world_errors(poses: np.ndarray, truth: np.ndarray, camera: Camera) -> dict:
     """World-frame errors of tracked ``poses`` ``(T, 14, 3)`` against ``truth`` ``(T, 14, 3)`` (see the module docstring)."""
-    root, true_root = features.root_position(poses), features.root_position(truth)
+    root, true_root = body_frame.root_position(poses), body_frame.root_position(truth)
     sight = true_root - camera.position[[0, 2]]
     sight /= np.linalg.norm(sight, axis=1, keepdims=True)
-    heading = np.degrees(np.abs(features.wrap_angle(features.heading(poses) - features.heading(truth))))
+    heading = np.degrees(np.abs(body_frame.wrap_angle(body_frame.heading(poses) - body_frame.heading(truth))))
     return {
         "world_mpjpe_mm": round(1000 * evaluate.mpjpe(poses, truth), 1),
-        "body_frame_mpjpe_mm": round(1000 * evaluate.mpjpe(features.to_body_frame(poses)[0], features.to_body_frame(truth)[0]), 1),
+        "body_frame_mpjpe_mm": round(1000 * evaluate.mpjpe(body_frame.to_body_frame(poses)[0], body_frame.to_body_frame(truth)[0]), 1),
         "root_error_cm": round(float(100 * np.linalg.norm(root - true_root, axis=1).mean()), 1),
         "depth_error_cm": round(float(100 * ((root - true_root) * sight).sum(axis=1).mean()), 1),
         "heading_error_deg": round(float(heading.mean()), 1),

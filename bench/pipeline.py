@@ -26,8 +26,8 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # The repository first: this very file is named pipeline.py and would shadow the package.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline.stream.graph import run_sequential  # noqa: E402
 from pipeline.evaluation.scenario import render_scenario, train_demo_model  # noqa: E402
+from pipeline.stream.graph import run_sequential  # noqa: E402
 from pipeline.stream.stages import PipelineOptions, _build, _frames, run_pipeline  # noqa: E402
 
 

@@ -14,6 +14,7 @@ import numpy as np  # noqa: E402
 
 from pipeline.models.online import OnlineTrellis  # noqa: E402
 from pipeline.models.trellis import TrellisGenerator  # noqa: E402
+
 T, N, K, Da, Db, lag = 300, 600, 32, 24, 42, 10
 rng = np.random.default_rng(0)
 s = np.concatenate([0.1 * np.arange(150) + i for i in range(4)])

@@ -24,7 +24,7 @@ from .registry import ModelRegistry
 from .routes import health, jobs, live, models, samples, streams
 from .settings import Settings
 from .store import Store
-from .uploads import BodyLimit, FORM_OVERHEAD_BYTES
+from .uploads import FORM_OVERHEAD_BYTES, BodyLimit
 from .web import mount_web
 
 log = logging.getLogger("vfriend.app")

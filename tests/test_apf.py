@@ -8,14 +8,19 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline import skeleton
+from pipeline import body_frame, skeleton
 from pipeline.errors import InputError
 from pipeline.mocap.synth import synthesize
-from pipeline.models import features
 from pipeline.models.hmm import GaussianHMM
 from pipeline.models.pca import PCA
-from pipeline.vision.apf import (AnnealedParticleFilter, TrackerSettings, TrackResult, stature_from_silhouette,
-                                 survival_beta, systematic_resample)
+from pipeline.vision.apf import (
+    AnnealedParticleFilter,
+    TrackerSettings,
+    TrackResult,
+    stature_from_silhouette,
+    survival_beta,
+    systematic_resample,
+)
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette
 
@@ -76,7 +81,7 @@ def camera():
 
 def render(local: np.ndarray, root, heading: float, camera: Camera):
     """World poses ``(T, 14, 3)`` of body-frame ``local`` at ``root``/``heading``, and their silhouettes."""
-    world = features.from_body_frame(local, np.asarray(root, float), heading)
+    world = body_frame.from_body_frame(local, np.asarray(root, float), heading)
     return world, [project_silhouette(p, camera, STATURE) for p in world]
 
 
@@ -120,7 +125,7 @@ def test_tracks_a_walk_on_the_spot(models, camera):
 def test_tracks_person_a_of_a_synthetic_handshake(camera):
     # Models from three takes of person A, tracking the first two seconds of a fourth.
     takes = synthesize("handshake", takes=4, seed=0)
-    local = [features.to_body_frame(t.a.positions)[0].reshape(len(t.a.positions), -1) for t in takes[:3]]
+    local = [body_frame.to_body_frame(t.a.positions)[0].reshape(len(t.a.positions), -1) for t in takes[:3]]
     pca = PCA(0.95).fit(np.concatenate(local))
     hmm = GaussianHMM(n_states=20, init="kmeans", random_state=0).fit(
         pca.transform(np.concatenate(local)), lengths=[len(x) for x in local])
@@ -139,8 +144,8 @@ def test_world_position_and_heading_on_the_demo_video(tmp_path):
     # silhouette opening, margin and heading contests: 140-320 mm, root 12-28 cm too near,
     # heading within 20 degrees in 20-80 % of frames (depending on the background subtraction).
     from pipeline.evaluation.scenario import render_scenario, train_demo_model
-    from pipeline.vision.video_background import fit_background
     from pipeline.vision import video as video_io
+    from pipeline.vision.video_background import fit_background
 
     bundle = train_demo_model("handshake")
     scenario = render_scenario("handshake", tmp_path)
@@ -168,8 +173,8 @@ def like_background_subtraction(mask: np.ndarray) -> np.ndarray:
 def root_and_heading_errors(results: list[TrackResult], truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: floor-position error of the root (cm) and absolute heading error (degrees)."""
     poses = np.array([r.pose for r in results])
-    root = 100 * np.linalg.norm(features.root_position(poses) - features.root_position(truth), axis=1)
-    turn = np.angle(np.exp(1j * (features.heading(poses) - features.heading(truth))))
+    root = 100 * np.linalg.norm(body_frame.root_position(poses) - body_frame.root_position(truth), axis=1)
+    turn = np.angle(np.exp(1j * (body_frame.heading(poses) - body_frame.heading(truth))))
     return root, np.degrees(np.abs(turn))
 
 
@@ -191,7 +196,7 @@ def test_estimates_the_size_of_a_person_taller_than_the_model(models, camera):
     # than the model's poses and cones.
     pca, hmm = models
     size = 1.08
-    truth = features.from_body_frame(size * walk_in_place(24, phase=0.9), np.array([0.2, 0.1]), 0.5)
+    truth = body_frame.from_body_frame(size * walk_in_place(24, phase=0.9), np.array([0.2, 0.1]), 0.5)
     silhouettes = [project_silhouette(p, camera, size * STATURE) for p in truth]
     settings = TrackerSettings(margin=0.0, n_layers=6, n_particles=128)
     estimated = AnnealedParticleFilter(pca, hmm, camera, STATURE, replace(settings, scale=None), random_state=4)

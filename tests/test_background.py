@@ -19,12 +19,12 @@ from pipeline.vision.background import (
     SHADOW,
     HorprasertSubtractor,
     MaskCleanup,
+    empty_scene,
     estimate_background,
     fit_exposure,
     make_subtractor,
     noise_thresholds,
 )
-from pipeline.vision.background import empty_scene
 
 HEIGHT, WIDTH = 96, 128
 NOISE = 3.0

@@ -4,9 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline import skeleton
+from pipeline import body_frame, skeleton
 from pipeline.errors import InputError
-from pipeline.models import features
 from pipeline.vision import body_model as bm
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette
@@ -24,7 +23,7 @@ def _walking_pose(root=(0.2, -0.1), heading=0.6):
     local = skeleton.rest_pose(STATURE)
     for joint, dx in (("left_knee", 0.12), ("left_ankle", 0.22), ("right_elbow", 0.10), ("right_wrist", 0.25)):
         local[skeleton.INDEX[joint], 0] += dx
-    return features.from_body_frame(local, np.asarray(root, float), heading)
+    return body_frame.from_body_frame(local, np.asarray(root, float), heading)
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +52,7 @@ def test_vectorised_cost_equals_the_per_cone_reference(scene):
 def test_the_true_pose_costs_least(scene):
     pose, obs = scene
     body = bm.ConeBodyModel(STATURE)
-    local, root, heading = features.to_body_frame(pose)
+    local, root, heading = body_frame.to_body_frame(pose)
     ray = root - obs.camera.position[[0, 2]]
     ray /= np.linalg.norm(ray)
     across = np.array([-ray[1], ray[0]])
@@ -64,12 +63,12 @@ def test_the_true_pose_costs_least(scene):
         legs_together[skeleton.INDEX[joint], 0] = 0.0
     candidates = {
         "truth": pose,
-        "10 cm across the view": features.from_body_frame(local, root + 0.1 * across, heading),
-        "20 cm nearer": features.from_body_frame(local, root - 0.2 * ray, heading),
-        "20 cm farther": features.from_body_frame(local, root + 0.2 * ray, heading),
-        "turned 45 degrees": features.from_body_frame(local, root, heading + np.pi / 4),
-        "forearm raised": features.from_body_frame(arm_up, root, heading),
-        "legs together": features.from_body_frame(legs_together, root, heading),
+        "10 cm across the view": body_frame.from_body_frame(local, root + 0.1 * across, heading),
+        "20 cm nearer": body_frame.from_body_frame(local, root - 0.2 * ray, heading),
+        "20 cm farther": body_frame.from_body_frame(local, root + 0.2 * ray, heading),
+        "turned 45 degrees": body_frame.from_body_frame(local, root, heading + np.pi / 4),
+        "forearm raised": body_frame.from_body_frame(arm_up, root, heading),
+        "legs together": body_frame.from_body_frame(legs_together, root, heading),
     }
     costs = dict(zip(candidates, bm.cost(np.array(list(candidates.values())), obs, body)))
     assert min(costs, key=costs.get) == "truth", costs
@@ -182,11 +181,11 @@ def test_the_margin_puts_an_inflated_silhouette_at_the_right_distance(scene, cam
     # it) looks nearer; with margin=1 the cost along the line of sight is least at the truth.
     pose, _ = scene
     body = bm.ConeBodyModel(STATURE)
-    local, root, heading = features.to_body_frame(pose)
+    local, root, heading = body_frame.to_body_frame(pose)
     ray = root - camera.position[[0, 2]]
     ray /= np.linalg.norm(ray)
     shifts = np.linspace(-0.3, 0.3, 13)
-    poses = np.array([features.from_body_frame(local, root + d * ray, heading) for d in shifts])
+    poses = np.array([body_frame.from_body_frame(local, root + d * ray, heading) for d in shifts])
     inflated = cv2.dilate(project_silhouette(pose, camera, STATURE).view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
     ignored = bm.cost(poses, bm.Observation.from_silhouette(inflated, camera, margin=0.0), body)
     allowed = bm.cost(poses, bm.Observation.from_silhouette(inflated, camera, margin=1.0), body)
@@ -203,9 +202,9 @@ def test_outline_offset_measures_how_far_a_silhouette_reaches_beyond_the_body(sc
     eroded = cv2.erode(exact.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
     assert bm.outline_offset(eroded, pose, camera, STATURE) == pytest.approx(-1.0, abs=0.15)
     # A limb in the wrong place costs about as many pixels on each side.
-    local, root, heading = features.to_body_frame(pose)
+    local, root, heading = body_frame.to_body_frame(pose)
     local[skeleton.INDEX["right_wrist"]] = local[skeleton.INDEX["right_elbow"]] + [0.0, 0.25, 0.0]
-    assert abs(bm.outline_offset(inflated, features.from_body_frame(local, root, heading), camera, STATURE) - 1.0) < 0.3
+    assert abs(bm.outline_offset(inflated, body_frame.from_body_frame(local, root, heading), camera, STATURE) - 1.0) < 0.3
     assert np.isnan(bm.outline_offset(exact, pose + [0.0, 0.0, 10.0], camera, STATURE))  # behind the camera
 
 

@@ -8,11 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from pipeline import skeleton
+from pipeline import body_frame, skeleton
 from pipeline.errors import InputError
 from pipeline.evaluation.metrics import mpjpe
 from pipeline.mocap.synth import synthesize
-from pipeline.models import features
 from pipeline.models.bundle import FORMAT, VERSION, ModelBundle, TrainingParameters, smooth_heading, train_model
 from pipeline.motion import Interaction, Motion
 
@@ -80,7 +79,7 @@ def test_training_keeps_the_paper_steps(bundle, takes):
 
 
 def test_a_frames_are_body_frame_poses(bundle, takes):
-    local = features.to_body_frame(takes[0].a.positions)[0]
+    local = body_frame.to_body_frame(takes[0].a.positions)[0]
     np.testing.assert_allclose(bundle.a_poses[:60], local)
 
 
@@ -94,7 +93,7 @@ def test_placement_and_stature_facts(bundle, takes):
 
 
 def test_placement_is_normalised_to_the_typical_offset(bundle):
-    roots = features.root_position(bundle.b_poses, bundle.joints)
+    roots = body_frame.root_position(bundle.b_poses, bundle.joints)
     per_take = [r.mean(axis=0) for r in np.split(roots, np.cumsum(bundle.lengths)[:-1])]
     np.testing.assert_allclose(per_take, np.repeat([bundle.info["b_root_offset"]], 3, axis=0), atol=1e-9)
 
@@ -144,7 +143,7 @@ def test_nearest_neighbour_copies_training_frames(bundle, test_take):
 def test_friend_moves_with_the_real_person(bundle, test_take):
     """Moving and turning A in the world moves and turns the friend the same way."""
     a = test_take.a.positions
-    root0, heading0 = features.root_position(a[0]), features.heading(a[0])
+    root0, heading0 = body_frame.root_position(a[0]), body_frame.heading(a[0])
     local = skeleton.to_local(a, root0, heading0)
     moved = skeleton.to_world(local, root0 + np.array([2.0, -1.0]), heading0 + 1.2)
     expected = skeleton.to_world(skeleton.to_local(bundle.generate(a), root0, heading0),
@@ -172,7 +171,7 @@ def test_online_friend_streams_one_pose_at_a_time(bundle, test_take):
 
 def test_a_velocity_over_several_frames_is_causal_and_streams_identically(takes, test_take):
     bundle = train_model(takes, n_states=4, seed=0, parameters=dataclasses.replace(FAST, velocity_frames=3))
-    local = np.concatenate([features.to_body_frame(t.a.positions, bundle.joints)[0] for t in takes[:2]])
+    local = np.concatenate([body_frame.to_body_frame(t.a.positions, bundle.joints)[0] for t in takes[:2]])
     lengths = [takes[0].frames, takes[1].frames]
     x = bundle.a_features(local, lengths)
     z, velocity = np.split(x, 2, axis=1)
@@ -245,8 +244,8 @@ def test_any_joint_set(joint_set):
                 bundle.nearest_neighbour(test.a.positions), bundle.state_mean(test.a.positions)):
         assert out.shape == test.b.positions.shape and np.isfinite(out).all()
     # the friend is generated in front of A, not on top of them
-    gap = np.linalg.norm(features.root_position(bundle.generate(test.a.positions), test.joints)
-                         - features.root_position(test.a.positions, test.joints), axis=-1)
+    gap = np.linalg.norm(body_frame.root_position(bundle.generate(test.a.positions), test.joints)
+                         - body_frame.root_position(test.a.positions, test.joints), axis=-1)
     assert gap.min() > 0.3
 
 

@@ -11,10 +11,17 @@ import numpy as np
 import pytest
 
 from pipeline import skeleton
+from pipeline.body_frame import heading
 from pipeline.errors import InputError
-from pipeline.mocap.bvh import (CMU_SCALE, CMU_TO_CANONICAL, forward_kinematics, load_bvh, load_bvh_pair,
-                                read_bvh, resample)
-from pipeline.models.features import heading
+from pipeline.mocap.bvh import (
+    CMU_SCALE,
+    CMU_TO_CANONICAL,
+    forward_kinematics,
+    load_bvh,
+    load_bvh_pair,
+    read_bvh,
+    resample,
+)
 
 STEMS = ("18_01", "18_02", "20_05", "21_05", "20_07", "21_07")
 PAIRS = (("20_05", "21_05"), ("20_07", "21_07"))

@@ -5,12 +5,18 @@ import math
 import numpy as np
 import pytest
 
-from pipeline import skeleton
+from pipeline import body_frame, skeleton
 from pipeline.errors import InputError
 from pipeline.mocap.synth import synthesize
-from pipeline.models import features
-from pipeline.vision.calibrate import (SilhouetteSpans, calibrate_from_silhouettes, camera_from, fit_camera,
-                                       person_span, predicted_top, silhouette_spans)
+from pipeline.vision.calibrate import (
+    SilhouetteSpans,
+    calibrate_from_silhouettes,
+    camera_from,
+    fit_camera,
+    person_span,
+    predicted_top,
+    silhouette_spans,
+)
 from pipeline.vision.render import project_silhouette
 
 WIDTH, HEIGHT = 320, 240
@@ -30,11 +36,11 @@ def walks(camera, n_people: int = 3, seed: int = 7, step: int = 6):
     for take in takes:
         stature = skeleton.height(take.a.positions)
         statures.append(stature)
-        local = features.to_body_frame(take.a.positions[::step], skeleton.JOINTS)[0]
+        local = body_frame.to_body_frame(take.a.positions[::step], skeleton.JOINTS)[0]
         z = np.linspace(-2.0, 1.5, len(local))  # the camera stands at z = 4
         x = rng.uniform(-0.8, 0.8) + 0.3 * np.sin(np.linspace(0, 3, len(local)))
         for pose, xi, zi in zip(local, x, z):
-            world = features.from_body_frame(pose, np.array([xi, zi]), rng.uniform(-np.pi, np.pi))
+            world = body_frame.from_body_frame(pose, np.array([xi, zi]), rng.uniform(-np.pi, np.pi))
             masks.append(project_silhouette(world, camera, stature))
         masks.append(blank)
     return masks, np.array(statures)

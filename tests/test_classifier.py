@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.mocap.synth import ACTIONS, synthesize
 from pipeline.evaluation.classifier import ActionClassifier
+from pipeline.mocap.synth import ACTIONS, synthesize
 
 
 @pytest.fixture(scope="module")

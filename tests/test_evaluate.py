@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from pipeline.evaluation import metrics as evaluate
 from pipeline import skeleton
+from pipeline.evaluation import metrics as evaluate
 
 
 def test_mpjpe_and_pck_on_known_offsets():

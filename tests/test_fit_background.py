@@ -11,8 +11,8 @@ import pytest
 from pipeline.errors import InputError
 from pipeline.evaluation.masks import mask_scores
 from pipeline.vision.background import HorprasertSubtractor
-from pipeline.vision.video_background import fit_background
 from pipeline.vision.video import VideoWriter
+from pipeline.vision.video_background import fit_background
 
 WIDTH, HEIGHT = 160, 120
 FRAMES = 60

@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
+from pipeline.evaluation.generation import (
+    METHODS,
+    cross_validate,
+    evaluate_generation,
+    group_of,
+    summarise,
+    train_models,
+)
 from pipeline.evaluation.metrics import mpjpe
-from pipeline.evaluation.generation import METHODS, cross_validate, evaluate_generation, group_of, summarise, train_models
 from pipeline.mocap.synth import ACTIONS, synthesize
 from pipeline.models.bundle import TrainingParameters
 from pipeline.motion import Interaction

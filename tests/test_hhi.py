@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline.body_frame import heading, root_position
 from pipeline.errors import InputError
 from pipeline.mocap import hhi
-from pipeline.models.features import heading, root_position
 
 ACTIONS = ("parachute", "rocket", "shaking", "waving")
 

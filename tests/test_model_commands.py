@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cli_helpers import json_line
 
 from pipeline.mocap.native import load_interactions, save_interactions
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import ModelBundle
 from service.cli import main
-
-from cli_helpers import json_line
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import skeleton
+from pipeline import body_frame, skeleton
 from pipeline.errors import InputError
-from pipeline.models import features
 from pipeline.stream.smoothing import StreamingSmoother, smooth_poses
 
 
@@ -18,7 +17,7 @@ def _jittered_walk(n: int = 50, seed: int = 0):
     heading = 3.0 + 0.02 * t + rng.normal(0, 0.1, n)  # crosses pi: unwrapping matters
     local = np.repeat(skeleton.rest_pose(1.7)[None], n, axis=0)
     local[:, skeleton.INDEX["right_wrist"], 0] += 0.01 * t
-    return features.from_body_frame(local, root, heading)
+    return body_frame.from_body_frame(local, root, heading)
 
 
 @pytest.mark.parametrize("half_window, lag", [(12, 10), (5, 5), (4, 9), (12, 60)])
@@ -51,11 +50,11 @@ def test_streaming_equals_the_whole_sequence(half_window, lag):
     for frame in frames:
         np.testing.assert_allclose(streamed[frame], offline[frame], atol=1e-9)
     # It did smooth: roots moved, body-frame poses kept.
-    moved = np.linalg.norm(features.root_position(np.array([streamed[f] for f in frames]))
-                           - features.root_position(poses[frames]), axis=1)
+    moved = np.linalg.norm(body_frame.root_position(np.array([streamed[f] for f in frames]))
+                           - body_frame.root_position(poses[frames]), axis=1)
     assert moved.mean() > 0.01
-    np.testing.assert_allclose(features.to_body_frame(np.array([streamed[f] for f in frames]))[0],
-                               features.to_body_frame(poses[frames])[0], atol=1e-9)
+    np.testing.assert_allclose(body_frame.to_body_frame(np.array([streamed[f] for f in frames]))[0],
+                               body_frame.to_body_frame(poses[frames])[0], atol=1e-9)
 
 
 def test_a_gap_in_the_pushed_frames_starts_a_new_run():
@@ -90,7 +89,7 @@ def test_a_one_frame_front_back_flip_does_not_spin_the_person():
     n = 40
     heading = np.radians(np.r_[np.full(20, 7.0), 162.0, np.full(n - 21, -20.0)])
     local = np.repeat(skeleton.rest_pose(1.7)[None], n, axis=0)
-    poses = features.from_body_frame(local, np.zeros((n, 2)), heading)
-    smoothed = features.heading(smooth_poses(poses, np.arange(n), 12))
-    turn = np.degrees(np.abs(features.wrap_angle(smoothed - np.radians(np.r_[np.full(20, 7.0), 7.0, np.full(n - 21, -20.0)]))))
+    poses = body_frame.from_body_frame(local, np.zeros((n, 2)), heading)
+    smoothed = body_frame.heading(smooth_poses(poses, np.arange(n), 12))
+    turn = np.degrees(np.abs(body_frame.wrap_angle(smoothed - np.radians(np.r_[np.full(20, 7.0), 7.0, np.full(n - 21, -20.0)]))))
     assert turn.max() < 30  # at most the outlier's share of the window, never a half turn

@@ -13,11 +13,11 @@ import time
 import numpy as np
 import pytest
 
+from pipeline import body_frame
 from pipeline.errors import InputError
-from pipeline.stream.graph import StageError
 from pipeline.mocap.synth import synthesize
-from pipeline.models import features
 from pipeline.models.bundle import train_model
+from pipeline.stream.graph import StageError
 from pipeline.stream.posestream import PoseStream, read_pose_stream
 from pipeline.stream.smoothing import smooth_poses
 from pipeline.stream.stages import QUEUE_SIZE, EncodeSink, PipelineOptions, TrackerStage, run_pipeline
@@ -133,7 +133,7 @@ def test_streaming_equals_offline_generation_when_the_lag_covers_the_video(bundl
 
 def _root_shift(poses: np.ndarray, smoothed: np.ndarray) -> np.ndarray:
     """``(T, 1, 3)``: how far smoothing moved each frame's root along the floor."""
-    shift = features.root_position(smoothed) - features.root_position(poses)
+    shift = body_frame.root_position(smoothed) - body_frame.root_position(poses)
     return np.stack([shift[:, 0], np.zeros(len(shift)), shift[:, 1]], axis=1)[:, None]
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from pipeline.evaluation import metrics as evaluate
 from pipeline import skeleton
 from pipeline.errors import InputError
+from pipeline.evaluation import metrics as evaluate
 from pipeline.mocap import synth
 
 I = skeleton.INDEX

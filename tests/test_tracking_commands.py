@@ -9,16 +9,15 @@ import math
 import cv2
 import numpy as np
 import pytest
+from cli_helpers import json_line
 
-from pipeline import skeleton
+from pipeline import body_frame, skeleton
 from pipeline.errors import InputError
+from pipeline.evaluation.tracking import choose_motion, evaluate_tracking, render_for_tracking, tracking_errors
 from pipeline.mocap.native import save_interactions
 from pipeline.mocap.synth import synthesize
-from pipeline.models.bundle import train_model
+from pipeline.models.bundle import ModelBundle, train_model
 from pipeline.motion import Interaction, Motion
-from pipeline.models import features
-from pipeline.models.bundle import ModelBundle
-from pipeline.evaluation.tracking import choose_motion, evaluate_tracking, render_for_tracking, tracking_errors
 from pipeline.stream.offline import TrackedSequence, smooth_track, tracking_sheet
 from pipeline.vision.calibrate import camera_from
 from pipeline.vision.camera import Camera
@@ -26,8 +25,6 @@ from pipeline.vision.render import render_frames
 from pipeline.vision.scene import apply_sensor_effects, procedural_room
 from pipeline.vision.video import VideoWriter
 from service.cli import main
-
-from cli_helpers import json_line
 
 #: Not 160x120: there the default camera sees a person 48 px tall, whose 2-3 px legs the
 #: likelihood's 3x3 opening (body_model.Observation) erases, and the root lands 0.8 m too far.
@@ -121,7 +118,7 @@ def test_track_size_estimate_and_smoothing_options(model_file, clip, tmp_path, c
     ok = raw.tracked
     # The same tracker run, its root and heading re-fitted; the body-frame poses kept.
     assert np.array_equal(ok, smooth.tracked) and not np.allclose(raw.roots[ok], smooth.roots[ok])
-    assert np.allclose(features.to_body_frame(raw.poses[ok])[0], features.to_body_frame(smooth.poses[ok])[0], atol=1e-9)
+    assert np.allclose(body_frame.to_body_frame(raw.poses[ok])[0], body_frame.to_body_frame(smooth.poses[ok])[0], atol=1e-9)
     assert np.allclose(smooth_track(raw, 3).poses[ok], smooth.poses[ok])
     sized = tmp_path / "sized.npz"
     assert main([*common, "--estimate-size", "--out", str(sized)]) == 0
@@ -174,19 +171,19 @@ def test_smoothing_straightens_a_jittered_walk_and_keeps_the_poses():
     local = np.repeat(skeleton.rest_pose(1.7)[None], n, axis=0)
     local[:, skeleton.INDEX["left_wrist"], 0] += 0.01 * t  # a body-frame motion that must survive
     heading = 0.2 + 0.15 * np.where(t % 3 == 0, 1.0, -0.5)
-    poses = features.from_body_frame(local, true_root + jitter, heading)
+    poses = body_frame.from_body_frame(local, true_root + jitter, heading)
     poses[20:23] = np.nan  # nobody tracked there: two runs, smoothed apart
     tracked = TrackedSequence(poses, (true_root + jitter), heading, np.zeros(n, np.int64), np.ones(n), 30.0,
                               Camera.default(320, 240))
     smooth = smooth_track(tracked, 5)
     ok = tracked.tracked
     assert np.isnan(smooth.poses[20:23]).all() and smooth.tracked.sum() == ok.sum()
-    before = np.linalg.norm(features.root_position(poses[ok]) - true_root[ok], axis=1)
+    before = np.linalg.norm(body_frame.root_position(poses[ok]) - true_root[ok], axis=1)
     after = np.linalg.norm(smooth.roots[ok] - true_root[ok], axis=1)
     assert after.mean() < 0.25 * before.mean()  # a straight line through the jitter
     turn = np.abs(np.angle(np.exp(1j * (smooth.headings[ok] - 0.2))))
     assert turn.mean() < 0.25 * np.abs(heading[ok] - 0.2).mean() and turn.max() < 0.075  # worst at a run's ends
-    np.testing.assert_allclose(features.to_body_frame(smooth.poses[ok])[0], local[ok], atol=1e-9)
+    np.testing.assert_allclose(body_frame.to_body_frame(smooth.poses[ok])[0], local[ok], atol=1e-9)
     np.testing.assert_array_equal(smooth_track(tracked, 0).poses, tracked.poses)
     # With a lead of 2 a frame's result depends on no frame more than 2 after it.
     later = tracked.poses.copy()

@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 
 import httpx
-import numpy as np
 import pytest
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"

@@ -54,7 +54,6 @@ from ..vision.camera import Camera
 from ..vision.render import render_actor
 from ..vision.scene import apply_sensor_effects
 
-
 RENDER_SEED = 0
 RENDER_SIZE = (320, 240)
 RENDER_FPS = 30.0

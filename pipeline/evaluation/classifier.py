@@ -9,8 +9,8 @@ It must judge the *interaction*, not A alone (A is the same in both), so its fea
 joint motion of both people's arms — the parts that interact — in A's body frame:
 
 - the elbows and hands (``*_elbow``, ``*_wrist``/``*_hand``; all joints for a set without them)
-  of A (:func:`pipeline.models.features.to_body_frame`) and of B in A's body frame
-  (:func:`pipeline.models.features.relative_to`), flattened, so half the features are B's;
+  of A (:func:`pipeline.body_frame.to_body_frame`) and of B in A's body frame
+  (:func:`pipeline.body_frame.relative_to`), flattened, so half the features are B's;
 - the velocities of those joints (m/s, central differences), which tell a waved hand from a
   held one and a shake from a bump where the poses alone overlap;
 - reduced by one PCA over all training frames (at most ``max_components``) and whitened.
@@ -37,11 +37,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import body_frame
 from ..errors import InputError
-from ..motion import Interaction
-from ..models import features
 from ..models.hmm import GaussianHMM
 from ..models.pca import PCA
+from ..motion import Interaction
 
 
 class ActionClassifier:
@@ -76,8 +76,8 @@ class ActionClassifier:
 
     def raw_features(self, a: np.ndarray, b: np.ndarray, fps: float) -> np.ndarray:
         """Arm positions and velocities of A and B in A's body frame: ``(T, J, 3)`` ×2 → ``(T, 12 n_arm)``."""
-        a_local = features.to_body_frame(a, self.joints_)[0][:, self.arm_joints_]
-        b_local = features.relative_to(b, a, self.joints_)[:, self.arm_joints_]
+        a_local = body_frame.to_body_frame(a, self.joints_)[0][:, self.arm_joints_]
+        b_local = body_frame.relative_to(b, a, self.joints_)[:, self.arm_joints_]
         x = np.concatenate([a_local.reshape(len(a), -1), b_local.reshape(len(b), -1)], axis=1)
         velocity = np.gradient(x, axis=0) * fps if len(x) > 1 else np.zeros_like(x)
         return np.concatenate([x, velocity], axis=1)

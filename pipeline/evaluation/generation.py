@@ -36,10 +36,10 @@ from dataclasses import asdict
 import numpy as np
 
 from ..errors import InputError
-from .metrics import contact_frame, hand_distance, jerk, mpjpe
 from ..models.bundle import ModelBundle, TrainingParameters, train_model
-from .classifier import ActionClassifier
 from ..motion import Interaction
+from .classifier import ActionClassifier
+from .metrics import contact_frame, hand_distance, jerk, mpjpe
 
 #: Actions whose partners touch: hand-to-hand contact is measured for these.
 CONTACT_ACTIONS = ("handshake", "push", "pull", "shaking", "rocket", "parachute")

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from .. import skeleton
-from ..models.features import heading, root_position
+from ..body_frame import heading, root_position
 from ..motion import Interaction, Motion
 
 COLOURS = {"A": (0, 140, 255), "B": (230, 120, 20)}  # BGR: orange, blue

@@ -30,8 +30,8 @@ import numpy as np
 
 from .. import skeleton
 from ..errors import InputError
-from .tokens import parse_floats
 from ..motion import Interaction, Motion
+from .tokens import parse_floats
 
 #: Metres per CMU BVH unit: the cgspeed conversion stores lengths in inches × 0.45.
 CMU_SCALE = 0.0254 / 0.45

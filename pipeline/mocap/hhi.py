@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .tokens import parse_floats
 from ..motion import Interaction, Motion
 from .bvh import resample
+from .tokens import parse_floats
 
 #: Joint names in the order they appear on a line of a user file.
 FILE_JOINTS: tuple[str, ...] = (

@@ -2,7 +2,7 @@
 
 Training follows the paper's steps (§4.1), for ONE action:
 
-1. **PCA of person A** — A's body-frame pose (:func:`pipeline.models.features.to_body_frame`,
+1. **PCA of person A** — A's body-frame pose (:func:`pipeline.body_frame.to_body_frame`,
    flattened to ``3J``), keeping 95% of the eigen-energy → ``pca_a``.
 2. **Single-person HMM** on those coefficients — the tracker's model of dynamics → ``hmm``.
    Its state count is chosen by BIC over 20, 25, ..., 40 (:func:`select_n_states`) unless given.
@@ -49,11 +49,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .. import skeleton
+from .. import body_frame, skeleton
 from ..errors import InputError
 from ..motion import Interaction
 from ..npzfile import read_npz
-from . import features
 from .dual_hmm import DualHMM
 from .hmm import GaussianHMM, select_n_states
 from .online import OnlineTrellis
@@ -137,7 +136,7 @@ def smooth_heading(heading: np.ndarray, fps: float, time_constant_s: float) -> n
     smoothed = np.empty(len(heading))
     s = smoothed[0] = heading[0]
     for t in range(1, len(heading)):  # a recurrence through wrap(): not a linear filter
-        s += alpha * float(features.wrap_angle(heading[t] - s))
+        s += alpha * float(body_frame.wrap_angle(heading[t] - s))
         smoothed[t] = s
     return smoothed
 
@@ -147,7 +146,7 @@ class ModelBundle:
 
     Two frames of reference are used, both attached to person A:
 
-    - A's *body frame* (:func:`pipeline.models.features.to_body_frame`: A's root and
+    - A's *body frame* (:func:`pipeline.body_frame.to_body_frame`: A's root and
       per-frame heading) for A's own pose: the PCA, the HMMs and the trellis's D4 see A there,
       as the tracker does;
     - A's *reference frame* (A's root and A's heading low-passed with time constant
@@ -230,8 +229,8 @@ class ModelBundle:
 
     def reference_frame(self, a_motion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A's reference frame per frame: world ``(T, J, 3)`` → ``(root (T, 2), heading (T,))``."""
-        root = features.root_position(a_motion, self.joints)
-        heading = smooth_heading(features.heading(a_motion, self.joints), self.fps,
+        root = body_frame.root_position(a_motion, self.joints)
+        heading = smooth_heading(body_frame.heading(a_motion, self.joints), self.fps,
                                  self.parameters.heading_smoothing_s)
         return root, heading
 
@@ -259,7 +258,7 @@ class ModelBundle:
     def _place(self, b_reference: np.ndarray, a_motion: np.ndarray) -> np.ndarray:
         """B in A's reference frame ``(T, J, 3)`` or ``(T, 3J)`` → world ``(T, J, 3)``."""
         root, heading = self.reference_frame(a_motion)
-        return features.from_body_frame(b_reference.reshape(len(a_motion), len(self.joints), 3), root, heading)
+        return body_frame.from_body_frame(b_reference.reshape(len(a_motion), len(self.joints), 3), root, heading)
 
     def generate(self, a_motion, method: str = "viterbi", lag: int | None = None) -> np.ndarray:
         """The friend for person A's motion.
@@ -280,7 +279,7 @@ class ModelBundle:
             online = OnlineFriend(self, lag=lag)
             emitted = [b for pose in a for _, b in online.push(pose)] + [b for _, b in online.flush()]
             return np.stack(emitted)
-        a_local = features.to_body_frame(a, self.joints)[0]
+        a_local = body_frame.to_body_frame(a, self.joints)[0]
         return self._place(self.generator(method).generate(self.a_features(a_local)), a)
 
     def nearest_neighbour(self, a_motion) -> np.ndarray:
@@ -289,7 +288,7 @@ class ModelBundle:
         a = self._check_motion(a_motion)
         if self._pose_index is None:
             self._pose_index = cKDTree(self._whiten_pose(self.a_coefficients(self.a_poses)))
-        z = self.a_coefficients(features.to_body_frame(a, self.joints)[0])
+        z = self.a_coefficients(body_frame.to_body_frame(a, self.joints)[0])
         _, rows = self._pose_index.query(self._whiten_pose(z))
         return self._place(self.b_poses[rows], a)
 
@@ -302,7 +301,7 @@ class ModelBundle:
         """Baseline: the dual HMM's Viterbi states of A, each replaced by its B mean.
         ``(T, J, 3)`` world → ``(T, J, 3)`` world."""
         a = self._check_motion(a_motion)
-        z_a = self.a_coefficients(features.to_body_frame(a, self.joints)[0])
+        z_a = self.a_coefficients(body_frame.to_body_frame(a, self.joints)[0])
         z_b = self.dual.state_mean_sequence(z_a, [len(a)])
         return self._place(self.pca_b.inverse_transform(z_b), a)
 
@@ -441,7 +440,7 @@ class OnlineFriend:
         for the frames decided now (none during the first ``lag`` frames)."""
         bundle = self.bundle
         pose = bundle._check_motion(np.asarray(a_pose, float)[None], name="a_pose")
-        local, root, raw = features.to_body_frame(pose, bundle.joints)
+        local, root, raw = body_frame.to_body_frame(pose, bundle.joints)
         z = bundle.a_coefficients(local)[0]
         if bundle.parameters.a_velocity:
             history = self._history  # the last velocity_frames coefficients, oldest first
@@ -454,7 +453,7 @@ class OnlineFriend:
         if self._t == 0:
             self._smoothed = raw
         else:  # the recurrence of smooth_heading, one step
-            self._smoothed += self._alpha * float(features.wrap_angle(raw - self._smoothed))
+            self._smoothed += self._alpha * float(body_frame.wrap_angle(raw - self._smoothed))
         self._frames[self._t] = (root[0], self._smoothed)
         self._t += 1
         return self._place(self._trellis.push(x))
@@ -470,7 +469,7 @@ class OnlineFriend:
         for t, b_flat in decided:
             root, heading = self._frames.pop(t)
             local = b_flat.reshape(len(self.bundle.joints), 3)
-            out.append((t, features.from_body_frame(local, root, heading)))
+            out.append((t, body_frame.from_body_frame(local, root, heading)))
         return out
 
 
@@ -503,8 +502,8 @@ def _check(interactions) -> tuple[str, tuple[str, ...], float]:
 
 def _in_reference_frame(take: Interaction, joints, fps: float, time_constant_s: float) -> np.ndarray:
     """B of one take in A's reference frame (A's root, A's low-passed heading): ``(T, J, 3)``."""
-    root = features.root_position(take.a.positions, joints)
-    heading = smooth_heading(features.heading(take.a.positions, joints), fps, time_constant_s)
+    root = body_frame.root_position(take.a.positions, joints)
+    heading = smooth_heading(body_frame.heading(take.a.positions, joints), fps, time_constant_s)
     return skeleton.to_local(take.b.positions, root, heading)
 
 
@@ -515,7 +514,7 @@ def _normalise_placement(b_takes: list[np.ndarray], joints) -> list[np.ndarray]:
     told by A's motion; the friend stands at the typical offset and keeps each take's motion
     about it (being pushed back, stepping in).
     """
-    take_means = [features.root_position(b, joints).mean(axis=0) for b in b_takes]
+    take_means = [body_frame.root_position(b, joints).mean(axis=0) for b in b_takes]
     overall = np.average(take_means, axis=0, weights=[len(b) for b in b_takes])
     out = []
     for b, mean in zip(b_takes, take_means):
@@ -540,7 +539,7 @@ def train_model(interactions: list[Interaction], n_states: int | None = None, se
     started = time.perf_counter()
     parameters = parameters or TrainingParameters()
     action, joints, fps = _check(interactions)
-    a_local = np.concatenate([features.to_body_frame(it.a.positions, joints)[0] for it in interactions])
+    a_local = np.concatenate([body_frame.to_body_frame(it.a.positions, joints)[0] for it in interactions])
     b_takes = [_in_reference_frame(it, joints, fps, parameters.heading_smoothing_s) for it in interactions]
     if parameters.normalise_placement:
         b_takes = _normalise_placement(b_takes, joints)
@@ -567,8 +566,8 @@ def train_model(interactions: list[Interaction], n_states: int | None = None, se
                    random_state=seed).fit(z_a, z_b, lengths)
 
     # Where B stands relative to A (for placing a friend where no A root is available).
-    b_root = features.root_position(b_local, joints)
-    b_heading = features.heading(b_local, joints)
+    b_root = body_frame.root_position(b_local, joints)
+    b_heading = body_frame.heading(b_local, joints)
     info = {
         "stature": _stature(interactions),
         "b_root_offset": b_root.mean(axis=0).tolist(),

@@ -14,15 +14,7 @@ import numpy as np
 from ..vision.background import make_subtractor
 from ..vision.camera import Camera
 from .posestream import frame_record
-from .stages import (
-    BackgroundStage,
-    Frame,
-    PipelineOptions,
-    TrackerStage,
-    TrellisStage,
-    check_bundle,
-    make_tracker,
-)
+from .stages import BackgroundStage, Frame, PipelineOptions, TrackerStage, TrellisStage, check_bundle, make_tracker
 
 
 class LiveSession:

@@ -27,9 +27,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .. import skeleton
+from .. import body_frame, skeleton
 from ..errors import InputError
-from ..models import features
 from ..npzfile import read_npz
 from ..vision import video as video_io
 from ..vision.camera import Camera
@@ -199,7 +198,7 @@ def smooth_track(tracked: TrackedSequence, half_window: int = 12, lead: int | No
     poses, roots, headings = tracked.poses.copy(), tracked.roots.copy(), tracked.headings.copy()
     if half_window > 0 and ok.any():
         poses[ok] = smooth_poses(tracked.poses[ok], np.flatnonzero(ok), half_window, lead)
-        _, roots[ok], headings[ok] = features.to_body_frame(poses[ok])
+        _, roots[ok], headings[ok] = body_frame.to_body_frame(poses[ok])
     return TrackedSequence(poses, roots, headings, tracked.states.copy(), tracked.confidences.copy(),
                            tracked.fps, tracked.camera, tracked.seconds)
 

@@ -20,8 +20,8 @@ from collections import deque
 
 import numpy as np
 
+from .. import body_frame
 from ..errors import InputError
-from ..models import features
 
 
 def check_window(half_window: int, lead: int | None) -> int:
@@ -51,7 +51,7 @@ def line_values_at_zero(tau: np.ndarray, values: np.ndarray, weights: np.ndarray
 
 def _root_heading(poses: np.ndarray):
     """Body-frame poses ``(N, J, 3)`` and ``(N, 3)`` rows ``[x, z, heading]``."""
-    local, root, heading = features.to_body_frame(poses)
+    local, root, heading = body_frame.to_body_frame(poses)
     return local, np.column_stack([root, heading])
 
 
@@ -63,14 +63,14 @@ def _fitted_root_heading(tau: np.ndarray, values: np.ndarray, weights: np.ndarra
     heading = values[..., 2]
     centre = np.angle(np.einsum("nw,nw->n", weights, np.exp(1j * heading)))
     relative = values.copy()
-    relative[..., 2] = features.wrap_angle(heading - centre[:, None])
+    relative[..., 2] = body_frame.wrap_angle(heading - centre[:, None])
     fitted = line_values_at_zero(tau, relative, weights)
     fitted[:, 2] += centre
     return fitted
 
 
 def _placed(local: np.ndarray, fitted: np.ndarray) -> np.ndarray:
-    return features.from_body_frame(local, fitted[:, :2], fitted[:, 2])
+    return body_frame.from_body_frame(local, fitted[:, :2], fitted[:, 2])
 
 
 def smooth_poses(poses: np.ndarray, frames: np.ndarray, half_window: int = 12, lead: int | None = None) -> np.ndarray:

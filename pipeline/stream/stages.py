@@ -21,9 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .. import skeleton
+from .. import body_frame, skeleton
 from ..errors import InputError
-from ..models import features
 from ..vision import video as video_io
 from ..vision.apf import AnnealedParticleFilter, TrackerSettings
 from ..vision.camera import Camera
@@ -186,7 +185,7 @@ class TrellisStage(Stage):
             if self.smoother is not None:
                 smoothed = self.smoother.smoothed(frame.index)
                 # The friend stands where it stood relative to the person: move it with the root.
-                shift = features.root_position(smoothed[None]) - features.root_position(frame.a_pose[None])
+                shift = body_frame.root_position(smoothed[None]) - body_frame.root_position(frame.a_pose[None])
                 b_pose = b_pose + np.array([shift[0, 0], 0.0, shift[0, 1]])
                 frame.a_pose = smoothed
             frame.b_pose = b_pose

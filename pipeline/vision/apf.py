@@ -2,10 +2,10 @@
 
 State of a particle: the floor position of the root ``(x, z)`` (metres), the heading (radians
 about +y, 0 faces +x), the single-person PCA coefficients ``c`` of the body-frame pose
-(:mod:`pipeline.models.features`: forward +x, up +y, the person's left -z, heights absolute),
+(:mod:`pipeline.body_frame`: forward +x, up +y, the person's left -z, heights absolute),
 and a state ``s`` of the single-person HMM. Its world pose is::
 
-    features.from_body_frame(pca.inverse_transform(c).reshape(14, 3), (x, z), heading)
+    body_frame.from_body_frame(pca.inverse_transform(c).reshape(14, 3), (x, z), heading)
 
 One frame:
 
@@ -63,9 +63,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .. import skeleton
+from .. import body_frame, skeleton
 from ..errors import InputError
-from ..models import features
 from .body_model import ConeBodyModel, Likelihood, Observation, open_silhouette, outline_offset
 from .camera import Camera
 from .render import project_silhouette
@@ -481,7 +480,7 @@ class AnnealedParticleFilter:
     def poses(self, root: np.ndarray, heading: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
         """World poses ``(P, 14, 3)`` of particles: root ``(P, 2)``, heading ``(P,)``, coefficients ``(P, K)``."""
         local = self._scale * np.asarray(self.pca.inverse_transform(coefficients)).reshape(-1, skeleton.N_JOINTS, 3)
-        # features.from_body_frame written out for speed: rotate about +y, then shift.
+        # body_frame.from_body_frame written out for speed: rotate about +y, then shift.
         c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
         world = np.empty_like(local)
         world[..., 0] = c * local[..., 0] + s * local[..., 2] + root[:, 0, None]
@@ -510,10 +509,10 @@ class AnnealedParticleFilter:
         best_cost, best_heading, best = runs[0]
         separation = self.settings.mode_separation
         if around is None:
-            others = [run for run in runs[1:] if abs(features.wrap_angle(run[1] - best_heading)) > separation]
+            others = [run for run in runs[1:] if abs(body_frame.wrap_angle(run[1] - best_heading)) > separation]
             others = [run for run in others[:1] if run[0] <= self.settings.rival_ratio * best_cost]
-        elif abs(features.wrap_angle(best_heading - around)) > separation:
-            others = [run for run in runs[1:] if abs(features.wrap_angle(run[1] - around)) <= separation][:1]
+        elif abs(body_frame.wrap_angle(best_heading - around)) > separation:
+            others = [run for run in runs[1:] if abs(body_frame.wrap_angle(run[1] - around)) <= separation][:1]
         else:
             others = []
         rival = None
@@ -774,7 +773,7 @@ class AnnealedParticleFilter:
     def _update_velocity(self, result: TrackResult) -> None:
         if self._last is not None:
             self._velocity = self.settings.velocity_damping * (result.root - self._last.root)
-            self._turn = self.settings.velocity_damping * float(features.wrap_angle(result.heading - self._last.heading))
+            self._turn = self.settings.velocity_damping * float(body_frame.wrap_angle(result.heading - self._last.heading))
         self._last = result
 
     def _nobody(self) -> TrackResult:

@@ -7,12 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from pipeline.evaluation.background import (
-    evaluate,
-    real_video_report,
-    rendered_shadows_sequence,
-    wallflower_sequence,
-)
+from pipeline.evaluation.background import evaluate, real_video_report, rendered_shadows_sequence, wallflower_sequence
 
 #: The real data folder: $VFRIEND_SHARED_DATA, else ../shared/data beside the checkout.
 SHARED_DATA = Path(os.environ.get("VFRIEND_SHARED_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))

@@ -12,8 +12,8 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 from fastapi.responses import FileResponse, JSONResponse, Response
 
-from pipeline.stream.posestream import read_pose_stream
 from pipeline.skeleton import N_JOINTS
+from pipeline.stream.posestream import read_pose_stream
 
 from ..errors import ApiError
 from ..jobs import QueueFull

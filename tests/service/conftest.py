@@ -19,10 +19,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from service_helpers import API_KEY, REPO, SERVER_ENV, Media, Server, render_clip, wait_until, write_video
 
 from pipeline.vision.video import VideoWriter
-
-from service_helpers import API_KEY, REPO, SERVER_ENV, Media, Server, render_clip, wait_until, write_video
 
 
 @pytest.fixture(scope="session")

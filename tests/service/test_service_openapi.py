@@ -34,7 +34,6 @@ schemathesis = pytest.importorskip("schemathesis")
 from hypothesis import HealthCheck, settings  # noqa: E402
 from service_helpers import API_KEY  # noqa: E402
 
-
 # The spec under test is openapi.yaml itself (equal to the served one, above); the cases run
 # against the live server with auth on (so the checks that routes refuse requests without the key
 # apply too). POST /v1/models is left out: it starts trainings (its JSON and

@@ -20,7 +20,6 @@ import numpy as np
 from ...errors import InputError
 from .cleanup import MaskCleanup
 
-
 # --- input checks ---------------------------------------------------------------------------
 
 

@@ -1,4 +1,4 @@
-"""Body-frame pose features for any joint set.
+"""The body frame: where a person stands and faces, and their pose relative to that, for any joint set.
 
 A world pose is split into where the person stands and which way they face (the *root*:
 floor position ``(x, z)`` and heading, radians about +y, 0 facing +x) and the *body-frame
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import skeleton
+from . import skeleton
 
 
 def _index(joints: tuple[str, ...], name: str) -> int | None:
