@@ -69,10 +69,11 @@ from pipeline.mocap.synth import synthesize  # noqa: E402
 from pipeline.models.hmm import GaussianHMM  # noqa: E402
 from pipeline.models.pca import PCA  # noqa: E402
 from pipeline.vision import video as video_io
-from pipeline.vision.apf import AnnealedParticleFilter, TrackerSettings  # noqa: E402
+from pipeline.vision.apf import AnnealedParticleFilter  # noqa: E402
 from pipeline.vision.body_model import Likelihood, Observation, cost_reference  # noqa: E402
 from pipeline.vision.camera import Camera  # noqa: E402
 from pipeline.vision.render import project_silhouette  # noqa: E402
+from pipeline.vision.tracker_settings import TrackerSettings  # noqa: E402
 from pipeline.vision.video_background import fit_background
 
 SIZES = ((320, 240), (640, 480))

@@ -13,16 +13,11 @@ from pipeline.errors import InputError
 from pipeline.mocap.synth import synthesize
 from pipeline.models.hmm import GaussianHMM
 from pipeline.models.pca import PCA
-from pipeline.vision.apf import (
-    AnnealedParticleFilter,
-    TrackerSettings,
-    TrackResult,
-    stature_from_silhouette,
-    survival_beta,
-    systematic_resample,
-)
+from pipeline.vision.annealing import survival_beta, systematic_resample
+from pipeline.vision.apf import AnnealedParticleFilter, TrackResult, stature_from_silhouette
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette
+from pipeline.vision.tracker_settings import TrackerSettings
 
 STATURE = 1.75
 FPS = 30.0

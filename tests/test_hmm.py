@@ -8,7 +8,8 @@ from scipy.stats import multivariate_normal
 
 from pipeline.errors import InputError
 from pipeline.models import hmm as hmm_module
-from pipeline.models.hmm import GaussianHMM, floor_covariances, forward_backward, select_n_states
+from pipeline.models.hmm import GaussianHMM, floor_covariances, select_n_states
+from pipeline.models.hmm_inference import forward_backward
 
 hmmlearn_hmm = pytest.importorskip("hmmlearn.hmm", reason="hmmlearn is the dev-only reference implementation")
 

@@ -7,9 +7,10 @@ from pipeline.errors import InputError
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import train_model
 from pipeline.stream.tracker_process import ProcessTracker, TrackerProcessError
-from pipeline.vision.apf import AnnealedParticleFilter, TrackerSettings
+from pipeline.vision.apf import AnnealedParticleFilter
 from pipeline.vision.camera import Camera
 from pipeline.vision.render import project_silhouette
+from pipeline.vision.tracker_settings import TrackerSettings
 
 TINY = TrackerSettings(n_layers=1, n_particles=16)
 

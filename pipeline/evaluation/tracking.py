@@ -156,7 +156,7 @@ def evaluate_tracking(bundle, motion: Motion, size: tuple[int, int] = (320, 240)
     seed : seeds the rendering (room, sensor noise) and the tracker.
     skip_s : ``mpjpe_mm_after_init`` leaves out this many seconds at the start (the tracker's
         initialisation from one silhouette).
-    scale : the tracker's ``scale`` (:class:`~pipeline.vision.apf.TrackerSettings`):
+    scale : the tracker's ``scale`` (:class:`~pipeline.vision.tracker_settings.TrackerSettings`):
         1 (the pipeline's default) tracks the model's size, None estimates the person's.
     smooth_frames : 0 (the default) measures the tracker's own, online output; more smooths
         its root and heading over that many frames before each (:func:`smooth_track`) and

@@ -24,9 +24,10 @@ import numpy as np
 from .. import body_frame, skeleton
 from ..errors import InputError
 from ..vision import video as video_io
-from ..vision.apf import AnnealedParticleFilter, TrackerSettings
+from ..vision.apf import AnnealedParticleFilter
 from ..vision.camera import Camera
 from ..vision.render import BodyColours, body_depth, render_body, soft_shadow
+from ..vision.tracker_settings import TrackerSettings
 from ..vision.video_background import fit_background
 from .graph import Stage, StageStats, run_graph
 from .posestream import PoseStream, PoseStreamWriter, frame_record, pack
@@ -324,7 +325,7 @@ def load_camera(path: str | None, size: tuple[int, int]) -> Camera:
 def make_tracker(bundle, camera: Camera, options: PipelineOptions, **overrides):
     """The annealed particle filter with the bundle's single-person PCA + HMM as its dynamics
     (in a child process when ``options.tracker_process``); ``overrides``: fields of its
-    :class:`~pipeline.vision.apf.TrackerSettings` beyond what the options set (e.g. a fixed ``scale``)."""
+    :class:`~pipeline.vision.tracker_settings.TrackerSettings` beyond what the options set (e.g. a fixed ``scale``)."""
     settings = replace(TrackerSettings(n_layers=options.layers, n_particles=options.particles,
                                        scale=None if options.estimate_size else 1.0), **overrides)
     tracker = ProcessTracker if options.tracker_process else AnnealedParticleFilter

@@ -23,8 +23,9 @@ import numpy as np
 from ..models.hmm import GaussianHMM
 from ..models.pca import PCA
 from ..skeleton import N_JOINTS
-from ..vision.apf import AnnealedParticleFilter, TrackerSettings
+from ..vision.apf import AnnealedParticleFilter
 from ..vision.camera import Camera
+from ..vision.tracker_settings import TrackerSettings
 
 _RESULT_SIZE = N_JOINTS * 3 + 2 + 3  # pose, root, heading, state, confidence
 

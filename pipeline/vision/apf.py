@@ -59,15 +59,17 @@ estimated the same way, from the silhouette's height above the floor point under
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import body_frame, skeleton
 from ..errors import InputError
+from .annealing import circular_mean, survival_beta, systematic_resample
 from .body_model import ConeBodyModel, Likelihood, Observation, open_silhouette, outline_offset
 from .camera import Camera
 from .render import project_silhouette
+from .tracker_settings import TrackerSettings
 
 
 @dataclass
@@ -101,46 +103,6 @@ class _Hypothesis:
     turn: float  # heading change carried into the next frame, radians
     last: TrackResult | None  # the last estimate
     cost: float  # the last estimate's cost
-
-
-def _circular_mean(angles: np.ndarray, weights: np.ndarray) -> float:
-    """Weighted circular mean of ``angles`` ``(P,)`` (radians) with ``weights`` ``(P,)``."""
-    return float(np.arctan2(weights @ np.sin(angles), weights @ np.cos(angles)))
-
-
-def survival_beta(cost: np.ndarray, survival_rate: float, n_grid: int = 16, n_passes: int = 3) -> float:
-    """The annealing exponent β for which weights ``exp(-β cost)`` keep ``survival_rate`` of the particles.
-
-    The survival rate is the effective sample size ``(Σw)² / Σw²`` over the number of
-    particles; it falls monotonically from 1 at β = 0. ``n_passes`` rounds each evaluate
-    ``n_grid`` values of log β at once and keep the bracketing interval (a vectorised
-    bisection; three rounds of 16 fix β to about 0.4 %).
-
-    ``cost``: ``(P,)``. Returns β ≥ 0 (0 when all costs are equal).
-    """
-    excess = cost - cost.min()
-    spread = excess.std()
-    if not spread > 0:
-        return 0.0
-    low, high = np.log(1e-3 / spread), np.log(1e4 / spread)
-    for _ in range(n_passes):
-        betas = np.exp(np.linspace(low, high, n_grid))
-        w = np.exp(-betas[:, None] * excess[None, :])
-        survival = w.sum(axis=1) ** 2 / (w * w).sum(axis=1) / len(cost)
-        k = int(np.count_nonzero(survival >= survival_rate))
-        if k == 0:
-            return float(betas[0])
-        if k == n_grid:
-            return float(betas[-1])
-        low, high = np.log(betas[k - 1]), np.log(betas[k])
-    return float(np.exp(0.5 * (low + high)))
-
-
-def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Indices ``(P,)`` of ``P`` particles drawn in proportion to normalised ``weights`` ``(P,)``."""
-    n = len(weights)
-    positions = (rng.random() + np.arange(n)) / n
-    return np.minimum(np.searchsorted(np.cumsum(weights), positions), n - 1)
 
 
 def stature_from_silhouette(silhouette: np.ndarray, camera: Camera) -> float:
@@ -177,145 +139,6 @@ def _silhouette_stature(mask: np.ndarray, camera: Camera, margin: float = 0.0) -
     lowest = np.flatnonzero(mask[rows[-1]])
     bottom = np.array([np.median(lowest), rows[-1] - margin])
     return height_above_floor(camera, bottom, rows[0] - 0.5 + margin)
-
-
-@dataclass(frozen=True)
-class TrackerSettings:
-    """The tracker's tuning: how it anneals, moves its particles, recovers and reads silhouettes.
-
-    One value for a whole tracking run; what belongs to the video or the person being tracked
-    (camera, stature, random seed, body model) is an argument of :class:`AnnealedParticleFilter`.
-    Override fields with :func:`dataclasses.replace`. Validated when made (:class:`InputError`);
-    the values are stored as the types below (``walk_speeds`` and ``scale_range`` as tuples).
-
-    Attributes
-    ----------
-    n_layers, n_particles : annealing layers and particles per layer (the paper: 10 × 256).
-    survival_rate : fraction of particles each layer keeps (Deutscher's α), in (0, 1).
-    pull : κ, how far a particle's coefficients move toward its HMM state's mean per frame
-        (fraction of the distance).
-    dynamics_noise : σ_dyn, the per-frame coefficient noise in units of the state's std.
-    root_noise : per-frame noise of the root, metres.
-    heading_noise : per-frame noise of the heading, radians.
-    diffusion : layer-1 diffusion, as a multiple of the per-frame noises above.
-    diffusion_decay : factor by which the diffusion shrinks from one layer to the next.
-    velocity_damping : fraction of the last frame's root and heading change carried forward.
-    state_jump : probability that a particle's HMM state jumps to any state (by the entry
-        distribution) instead of following ``transmat_``.
-    init_layers : layers of each annealing run when (re-)initialising (None: ``n_layers``).
-    init_headings : heading sectors searched when (re-)initialising, one annealing run each.
-    init_root_spread : std of the initial root around the back-projected foot point, metres.
-    init_wide_noise : extra coefficient noise in the layers' diffusion when (re-)initialising
-        (scaled like it), as a multiple of the whole motion's standard deviation: the states'
-        own covariances are often tiny, and a pose beyond them must stay reachable.
-    recover_below, recover_rise, recover_after : try re-initialising after ``recover_after``
-        frames in a row whose confidence (in [0, 1]) is below ``recover_below`` or whose cost
-        is above ``recover_rise`` × this track's usual cost (10th percentile over the last 30
-        frames); keep the re-initialised particles only if their estimate fits the silhouette
-        better, else wait twice as long before the next try. ``recover_after`` empty frames
-        in a row also make the next person seen start afresh.
-    mode_separation, rival_ratio, contest_frames : two headings more than ``mode_separation``
-        radians apart are different modes (mirror image, front/back). When an initialisation
-        finds a second mode whose cost is within ``rival_ratio`` × the best's, or a recovery
-        finds a better fit in a mode other than the track's, both are tracked side by side
-        for ``contest_frames`` frames and the one with the lower summed cost is kept.
-    working_width : width in pixels of the likelihood's internal maps (see :class:`Observation`).
-    opening : side in pixels of the square the silhouettes are opened with (``open_size`` of
-        :meth:`Observation.from_silhouette`; 0: not opened).
-    margin : how far (pixels of the silhouettes) they reach beyond the body's outline (see
-        :attr:`Observation.margin`); None (the default) estimates it from the track: the
-        median :func:`~pipeline.vision.body_model.outline_offset` of the last
-        ``margin_window`` trusted estimates, measured every ``margin_every`` frames, starting
-        from ``margin_start``, within [0, ``max_margin``] (pixels). Background subtraction on
-        compressed video leaves about 0.5–1.5 px; an exact mask 0.
-    scale : the person's size against the model's poses and ``stature`` (the pose, cones and
-        stature are all multiplied by it; default 1: the model's size); None estimates it from
-        the track like the margin: every ``margin_every`` frames with a trusted estimate, the height of
-        the silhouette (without its margin) above the floor point under it, over the same
-        height of the estimated pose drawn as the cone body, times the scale in use; the
-        median of the last ``margin_window`` measurements, within ``scale_range``
-        ``(low, high)``, ``low <= 1 <= high``. A model trained on one person and a camera
-        watching another sees a taller or shorter body, which otherwise looks nearer or
-        farther and fits worse.
-    walk_prior, walk_speeds, fps : when the tracked root has moved faster than
-        ``walk_speeds[0]`` m/s over the last 15 frames (fully from ``walk_speeds[1]`` m/s), the
-        annealing cost gains ``walk_prior × sin²(heading − direction of travel)``: people
-        face the way they walk (or walk straight back), which a silhouette seen from the
-        front hardly shows. ``fps`` is the frame rate of the silhouettes, frames per second.
-    """
-
-    n_layers: int = 10
-    n_particles: int = 256
-    survival_rate: float = 0.5
-    pull: float = 0.3
-    dynamics_noise: float = 0.5
-    root_noise: float = 0.03
-    heading_noise: float = 0.06
-    diffusion: float = 1.5
-    diffusion_decay: float = 0.75
-    velocity_damping: float = 0.7
-    state_jump: float = 0.02
-    init_layers: int | None = None
-    init_headings: int = 8
-    init_root_spread: float = 0.15
-    init_wide_noise: float = 0.3
-    recover_below: float = 0.45
-    recover_rise: float = 1.4
-    recover_after: int = 3
-    mode_separation: float = np.pi / 3
-    rival_ratio: float = 1.15
-    contest_frames: int = 8
-    working_width: int = 160
-    opening: int = 3
-    margin: float | None = None
-    margin_start: float = 0.5
-    margin_every: int = 3
-    margin_window: int = 15
-    max_margin: float = 3.0
-    scale: float | None = 1.0
-    scale_range: tuple[float, float] = (0.85, 1.2)
-    walk_prior: float = 0.3
-    walk_speeds: tuple[float, float] = (0.6, 0.9)
-    fps: float = 30.0
-
-    def __post_init__(self):
-        if self.n_layers < 1:
-            raise InputError("n_layers", f"must be at least 1, got {self.n_layers}")
-        if self.n_particles < 2:
-            raise InputError("n_particles", f"must be at least 2, got {self.n_particles}")
-        if not 0.0 < self.survival_rate < 1.0:
-            raise InputError("survival_rate", f"must be between 0 and 1 (exclusive), got {self.survival_rate}")
-        if self.init_headings < 1:
-            raise InputError("init_headings", f"must be at least 1, got {self.init_headings}")
-        if not 0.0 <= self.state_jump <= 1.0:
-            raise InputError("state_jump", f"must be a probability, got {self.state_jump}")
-        if self.contest_frames < 1:
-            raise InputError("contest_frames", f"must be at least 1, got {self.contest_frames}")
-        if self.margin_every < 1 or self.margin_window < 1:
-            raise InputError("margin_every/margin_window",
-                             f"must be at least 1, got {self.margin_every} and {self.margin_window}")
-        if len(self.walk_speeds) != 2 or not 0 <= self.walk_speeds[0] < self.walk_speeds[1]:
-            raise InputError("walk_speeds", f"expected two speeds 0 <= low < high in m/s, got {self.walk_speeds!r}")
-        if not self.fps > 0:
-            raise InputError("fps", f"must be a positive frame rate, got {self.fps}")
-        if self.scale is not None and not self.scale > 0:
-            raise InputError("scale", f"must be a positive factor, got {self.scale!r}")
-        if len(self.scale_range) != 2 or not 0 < self.scale_range[0] <= 1.0 <= self.scale_range[1]:
-            raise InputError("scale_range", f"expected (low, high) with 0 < low <= 1 <= high, got {self.scale_range!r}")
-        # Store every value as its field's type (a JSON round trip gives lists, callers ints).
-        for field in fields(self):
-            value = getattr(self, field.name)
-            if value is None and field.type.endswith(" | None"):
-                continue
-            object.__setattr__(self, field.name, _AS_TYPE[field.type.removesuffix(" | None")](value))
-
-    @property
-    def initial_layers(self) -> int:
-        """Layers of each annealing run when (re-)initialising: ``init_layers``, else ``n_layers``."""
-        return self.n_layers if self.init_layers is None else self.init_layers
-
-
-_AS_TYPE = {"int": int, "float": float, "tuple[float, float]": lambda pair: tuple(map(float, pair))}
 
 
 class AnnealedParticleFilter:
@@ -504,7 +327,7 @@ class AnnealedParticleFilter:
         for centre in np.linspace(-np.pi, np.pi, self.settings.init_headings, endpoint=False):
             self._scatter(obs, centre, np.pi / self.settings.init_headings)
             cost = self._anneal(obs, self.settings.initial_layers, self.settings.init_wide_noise)
-            runs.append((cost, _circular_mean(self.heading, self.weights), self._particles()))
+            runs.append((cost, circular_mean(self.heading, self.weights), self._particles()))
         runs.sort(key=lambda run: run[0])
         best_cost, best_heading, best = runs[0]
         separation = self.settings.mode_separation
@@ -714,7 +537,7 @@ class AnnealedParticleFilter:
         poses = self.poses(self.root, self.heading, self.coefficients)
         pose = np.einsum("p,pjk->jk", w, poses)
         root = w @ self.root
-        heading = _circular_mean(self.heading, w)
+        heading = circular_mean(self.heading, w)
         coefficients = w @ self.coefficients
         state = int(np.argmax(np.bincount(self.states, weights=w, minlength=self.n_states)))
         terms = self.likelihood.terms(pose[None], obs)

@@ -41,6 +41,9 @@ one pose the straightforward way (a loop over cones), for tests and as the speed
 
 Units: poses in metres (world frame, y up); pixel coordinates follow OpenCV (x right, y
 down, the pixel in row ``i``, column ``j`` centred at ``(j, i)``).
+
+Why one module of ~670 lines: the cone body, the observation and the likelihood share their
+sample grids, working camera and pixel-index tricks, and are only correct together.
 """
 
 from __future__ import annotations
