@@ -188,6 +188,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--smooth-lead", type=_non_negative_int, default=None, metavar="L",
                    help="with --smooth: use only L frames ahead (what a stream could give L frames late; default N)")
     p.add_argument("--json", action="store_true", help="print one JSON object (the default and only format)")
+    p = _command(ev, "real", "service.commands.tracking:eval_real",
+                 "track labelled real clips (BII Sneeze-Cough names): facing, raised hands followed, frames tracked")
+    p.add_argument("folder", help="a folder of clips named SUBJECT_G_ACTION_STD|WLK_FCE|LFT|RGT.avi")
+    p.add_argument("--model", default=None, help="the model bundle (default: trained on synth:handshake, as `vfriend train` does)")
+    p.add_argument("--subjects", type=lambda text: [s.strip() for s in text.split(",") if s.strip()], default=None,
+                   metavar="S001,S002", help="only these subjects (default: all in the folder)")
+    p.add_argument("--layers", type=_positive_int, default=10)
+    p.add_argument("--particles", type=_positive_int, default=256)
+    p.add_argument("--seed", type=int, default=0, help="seeds the tracker")
+    p.add_argument("--work-dir", default=None, help="keep each subject's median background here")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default and only format)")
     p = _command(ev, "background", "service.commands.background:eval_background", "F1 and speed of the background subtraction methods")
     p.add_argument("--json", action="store_true")
 

@@ -329,13 +329,13 @@ def calibrate_from_silhouettes(masks, stature: float = DEFAULT_STATURE, people=N
 
 def calibrate_video(video_path: str | Path, stature: float = DEFAULT_STATURE, background_frames: int | None = None,
                     background_clip: str | None = None, max_frames: int | None = None, process_width: int = 320,
-                    fov_prior_deg=FOV_PRIOR_DEG) -> tuple[Camera, dict]:
+                    fov_prior_deg=FOV_PRIOR_DEG, background_image: str | Path | None = None) -> tuple[Camera, dict]:
     """The camera of a video of people walking and standing in an otherwise static scene.
 
     Silhouettes come from the pipeline's background subtraction
-    (:func:`pipeline.vision.video_background.fit_background`: the first ``background_frames`` frames, a
-    ``background_clip`` of the empty scene, or by default the empty scene found automatically
-    in frames sampled across the video) at
+    (:func:`pipeline.vision.video_background.fit_background`: a ``background_image`` or a
+    ``background_clip`` of the empty scene, the first ``background_frames`` frames, or by default
+    the empty scene found automatically in frames sampled across the video) at
     the pipeline's processing size; the camera is fitted there and returned at the video's
     own size (``camera.json`` as ``vfriend run --camera`` reads it). Returns ``(camera, report)``
     (:func:`fit_camera`'s report, plus ``video``).
@@ -343,7 +343,8 @@ def calibrate_video(video_path: str | Path, stature: float = DEFAULT_STATURE, ba
     video_path = Path(video_path)
     info = video_io.probe(video_path)
     size = video_io.processing_size(info.width, info.height, process_width)
-    subtractor = fit_background(video_path, size, background_frames=background_frames, background_clip=background_clip)
+    subtractor = fit_background(video_path, size, background_frames=background_frames, background_clip=background_clip,
+                                background_image=background_image)
     frames = video_io.read_frames(video_path, max_frames=max_frames, size=size, strict=False)
     spans = silhouette_spans(subtractor.apply(frame) for frame in frames)
     camera, report = fit_camera(spans, size[0], size[1], stature=stature, fov_prior_deg=fov_prior_deg)

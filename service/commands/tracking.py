@@ -21,6 +21,8 @@ import cv2
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.evaluation.real import evaluate_real
+from pipeline.evaluation.scenario import train_demo_model
 from pipeline.evaluation.tracking import choose_motion, evaluate_tracking
 from pipeline.mocap.sources import TEST_SEED_OFFSET
 from pipeline.stream.offline import smooth_track, track_video, tracking_sheet
@@ -107,6 +109,18 @@ def eval_tracking(args) -> int:
                                smooth_frames=args.smooth, smooth_lead=args.smooth_lead)
     result.update(motion=" ".join(args.motion), person=person, take=args.take, model=str(args.model))
     print(json.dumps(result))
+    return 0
+
+
+def eval_real(args) -> int:
+    """Track every labelled real clip of a folder and print how often the facing is right, raised
+    hands are followed and frames are tracked (:mod:`pipeline.evaluation.real`)."""
+    bundle = load_pipeline_model(args.model) if args.model is not None else train_demo_model("handshake")
+    options = PipelineOptions(layers=args.layers, particles=args.particles, seed=args.seed)
+    report = evaluate_real(args.folder, bundle, subjects=args.subjects, options=options, work_dir=args.work_dir)
+    report["parameters"] = {"folder": str(args.folder), "model": args.model or "synth:handshake (trained)",
+                            "layers": args.layers, "particles": args.particles, "seed": args.seed}
+    print(json.dumps(report))
     return 0
 
 
