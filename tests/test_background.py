@@ -545,3 +545,35 @@ def test_spur_and_hole_tests_keep_the_object(scene):
         assert mask_scores(mask, obj)["f1"] >= mask_scores(plain.apply(frame), obj)["f1"] - 0.005
         assert mask_scores(mask, obj)["recall"] > 0.99
         assert np.count_nonzero(mask & shadow) <= 0.01 * np.count_nonzero(shadow)
+
+
+def test_a_grey_shirt_before_a_white_wall_is_body_and_a_shadow_beside_it_is_not():
+    """The wall's colour a third darker is SHADOW to the per-pixel test: the shirt between the
+    person's arms joins the body; the same darkening cast on the wall beside them, or on the
+    floor at their feet, stays out."""
+    rng = np.random.default_rng(3)
+    wall = np.full((HEIGHT, WIDTH, 3), 220.0)
+    training = np.stack([_noisy(wall, rng) for _ in range(30)])
+    image = wall.copy()
+    person = np.zeros((HEIGHT, WIDTH), bool)
+    person[10:90, 50:54] = person[10:90, 70:74] = True  # arms (dark sleeves), legs below
+    person[10:20, 56:68] = True  # head
+    image[person] = (40, 30, 30)
+    shirt = np.zeros_like(person)
+    shirt[20:60, 54:70] = True
+    image[shirt] *= 0.65
+    beside = np.zeros_like(person)
+    beside[25:55, 80:100] = True  # the person's shadow on the wall to their right
+    floor = np.zeros_like(person)
+    floor[84:94, 40:90] = True  # and at their feet
+    image[(beside | floor) & ~person] *= 0.65
+    frame = _noisy(image, rng)
+    plain = HorprasertSubtractor(body_shadow=0.0, cleanup=NO_CLEANUP).fit(training)
+    body = HorprasertSubtractor(cleanup=NO_CLEANUP).fit(training)
+    assert (plain.classify(frame)[shirt] == SHADOW).mean() >= 0.9
+    assert plain.apply(frame)[shirt].mean() < 0.1
+    mask = body.apply(frame)
+    assert mask[shirt].mean() > 0.95
+    assert mask[beside & ~person].mean() < 0.05 and mask[floor & ~person].mean() < 0.05
+    with pytest.raises(InputError, match="body_shadow"):
+        HorprasertSubtractor(body_shadow=1.0)

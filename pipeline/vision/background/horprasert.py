@@ -46,6 +46,10 @@ NO_VARIATION = 1e-3
 #: whose ``ĈD`` lies below this multiple of ``τ_CD`` — the threshold at the square of the
 #: per-pixel false-alarm rate when ``ĈD`` has a Rayleigh tail.
 SPUR_FACTOR = float(np.sqrt(2.0))
+#: A SHADOW pixel joins the body (``body_shadow``) only when it keeps at most this fraction of
+#: the background's brightness: a lighting drift of a few per cent, or a soft cast shadow, also
+#: shades the room seen between an arm and the body.
+BODY_SHADOW_BRIGHTNESS = 0.8
 
 
 def noise_thresholds(detection_rate: float, n_frames: int | None) -> tuple[float, float]:
@@ -147,6 +151,13 @@ class HorprasertSubtractor(BackgroundSubtractor):
         ``ĈD`` only) with fewer than 4 of 8 foreground neighbours — background noise that
         touches the person's outline (:meth:`raw_mask` and :meth:`apply`; :meth:`classify`
         stays per pixel). On by default.
+    body_shadow : a fraction ``f`` of a foreground blob's height (0: off). A pixel classified
+        SHADOW that lies between two foreground pixels of its row, above the lowest ``f`` of
+        the blob to its left, is body, not shadow (:meth:`apply` and :meth:`raw_mask`): a grey
+        shirt before a white wall keeps the wall's chromaticity and is darker, exactly as a
+        shadow is, and loses the person half their torso; a person's own shadow lies on the
+        floor at their feet (or just behind them, which the camera sees just above the feet)
+        or on a wall beside them, not between their arm and their body. Default 0.25.
     cleanup : see :class:`BackgroundSubtractor`.
 
     Attributes (after :meth:`fit`)
@@ -176,6 +187,7 @@ class HorprasertSubtractor(BackgroundSubtractor):
         adapt_noise: bool = True,
         test_holes: bool = True,
         remove_spurs: bool = True,
+        body_shadow: float = 0.25,
         cleanup: MaskCleanup = MaskCleanup(),
     ):
         super().__init__(cleanup)
@@ -195,6 +207,9 @@ class HorprasertSubtractor(BackgroundSubtractor):
         self.adapt_noise = bool(adapt_noise)
         self.test_holes = bool(test_holes)
         self.remove_spurs = bool(remove_spurs)
+        if not 0 <= body_shadow < 1:
+            raise InputError("body_shadow", f"expected a fraction of a blob's height in [0, 1), got {body_shadow}")
+        self.body_shadow = float(body_shadow)
 
     # --- learning
 
@@ -434,14 +449,40 @@ class HorprasertSubtractor(BackgroundSubtractor):
 
         return judge
 
+    def _with_body_shadow(self, foreground: np.ndarray, alpha: np.ndarray, scale: float) -> np.ndarray:
+        """``foreground`` plus the SHADOW pixels that lie between two foreground pixels of their
+        row, above the lowest ``body_shadow`` fraction of the blob to their left (see the class
+        docstring; a shadow cast on a wall beside the person is not between body pixels)."""
+        if self.body_shadow == 0 or not foreground.any():
+            return foreground
+        shadow = (self._alpha_hat(alpha) <= self.tau_alpha1_ * scale) & (alpha <= BODY_SHADOW_BRIGHTNESS) & ~foreground
+        if not shadow.any():
+            return foreground
+        height, width = foreground.shape
+        columns = np.broadcast_to(np.arange(width), foreground.shape)
+        nearest_left = np.maximum.accumulate(np.where(foreground, columns, -1), axis=1)
+        has_right = np.maximum.accumulate(foreground[:, ::-1], axis=1)[:, ::-1]
+        between = shadow & (nearest_left >= 0) & has_right
+        if not between.any():
+            return foreground
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(foreground.view(np.uint8), connectivity=8)
+        rows, cols = np.nonzero(between)
+        blob = labels[rows, nearest_left[rows, cols]]
+        top, tall = stats[blob, cv2.CC_STAT_TOP], stats[blob, cv2.CC_STAT_HEIGHT]
+        above_feet = rows < top + (1.0 - self.body_shadow) * tall
+        out = foreground.copy()
+        out[rows[above_feet], cols[above_feet]] = True
+        return out
+
     def _raw_mask(self, frame: np.ndarray) -> np.ndarray:
-        return self._supported_foreground(*self._measure(frame))
+        alpha, cd_hat, scale = self._measure(frame)
+        return self._with_body_shadow(self._supported_foreground(alpha, cd_hat, scale), alpha, scale)
 
     def apply(self, frame: np.ndarray) -> np.ndarray:
         """Foreground mask of one ``(H, W, 3)`` uint8 frame: ``(H, W)`` bool, cleaned (with
         ``test_holes``, holes that are background by the model stay open)."""
         alpha, cd_hat, scale = self._measure(self._checked(frame))
-        raw = self._supported_foreground(alpha, cd_hat, scale)
+        raw = self._with_body_shadow(self._supported_foreground(alpha, cd_hat, scale), alpha, scale)
         return self.cleanup(raw, self._background_holes(alpha, cd_hat, scale) if self.test_holes else None)
 
     def classify(self, frame: np.ndarray) -> np.ndarray:
