@@ -14,8 +14,9 @@ from pipeline.mocap.synth import synthesize
 from pipeline.models.hmm import GaussianHMM
 from pipeline.models.pca import PCA
 from pipeline.vision.annealing import survival_beta, systematic_resample
-from pipeline.vision.apf import AnnealedParticleFilter, TrackResult, stature_from_silhouette
+from pipeline.vision.apf import AnnealedParticleFilter, TrackResult, stature_from_silhouette, transition_power
 from pipeline.vision.camera import Camera
+from pipeline.vision.facing import Facing
 from pipeline.vision.render import project_silhouette
 from pipeline.vision.tracker_settings import TrackerSettings
 
@@ -297,3 +298,45 @@ def test_settings_are_checked_once_and_keep_their_types():
     assert settings.pull == 0.0 and isinstance(settings.pull, float) and settings.walk_speeds == (0.5, 1.0)
     assert settings.initial_layers == 6 and replace(settings, init_layers=2).initial_layers == 2
     assert TrackerSettings(**json.loads(json.dumps(asdict(settings)))) == settings  # as the tracker process sends it
+
+
+def test_transition_power_steps_the_chain():
+    rng = np.random.default_rng(0)
+    transmat = rng.random((4, 4))
+    transmat /= transmat.sum(axis=1, keepdims=True)
+    assert transition_power(transmat, 1.0) is transmat
+    np.testing.assert_allclose(transition_power(transmat, 3.0), np.linalg.matrix_power(transmat, 3))
+    half = transition_power(transmat, 0.5)
+    np.testing.assert_allclose(half, 0.5 * np.eye(4) + 0.5 * transmat)
+    for steps in (0.5, 1.5, 2.25, 3.0):
+        np.testing.assert_allclose(transition_power(transmat, steps).sum(axis=1), 1.0)
+
+
+def test_the_frame_rate_sets_the_steps_of_the_dynamics(models, camera):
+    pca, hmm = models
+    same = AnnealedParticleFilter(pca, hmm, camera, STATURE, TrackerSettings(n_particles=32, fps=30.0), random_state=0)
+    slow = AnnealedParticleFilter(pca, hmm, camera, STATURE, TrackerSettings(n_particles=32, fps=10.0), random_state=0)
+    moves = np.diff(same._cumulative, axis=1, prepend=0.0)  # one step of the chain
+    np.testing.assert_allclose(slow._cumulative, np.cumsum(np.linalg.matrix_power(moves, 3), axis=1), atol=1e-12)
+    assert TrackerSettings(fps=10.0).steps_per_frame == 3.0 and same._pull == TrackerSettings().pull
+    assert slow._pull == pytest.approx(1 - (1 - 0.3) ** 3) and slow._noise_growth == pytest.approx(np.sqrt(3))
+    with pytest.raises(InputError, match="model_fps"):
+        TrackerSettings(model_fps=0.0)
+
+
+def test_what_the_pixels_show_turns_the_tracked_person(models, camera):
+    """A person standing still, arms hanging, seen from the side: facing image right or image
+    left gives the same silhouette, so only the facing cue can tell (and the tracker, seeded
+    alike, would answer the same for both without it)."""
+    local = np.repeat(skeleton.rest_pose(STATURE)[None], 10, axis=0)
+    for facing, truth in ((Facing.IMAGE_RIGHT, 0.0), (Facing.IMAGE_LEFT, np.pi)):  # image right is world +x
+        _, silhouettes = render(local, (0.0, 0.0), truth, camera)
+        tracker = AnnealedParticleFilter(*models, camera, STATURE, random_state=1)
+        headings = np.array([tracker.step(s, facing).heading for s in silhouettes])
+        errors = np.degrees(np.abs(body_frame.wrap_angle(headings[3:] - truth)))
+        assert errors.max() < 30, (facing, errors)
+    towards = float(np.arctan2(-camera.position[2], camera.position[0]))
+    _, silhouettes = render(local, (0.0, 0.0), towards + np.pi, camera)  # seen from behind: the same outline
+    tracker = AnnealedParticleFilter(*models, camera, STATURE, random_state=1)
+    headings = np.array([tracker.step(s, Facing.CAMERA).heading for s in silhouettes])
+    assert np.degrees(np.abs(body_frame.wrap_angle(headings[3:] - towards))).max() < 30

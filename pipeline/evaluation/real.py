@@ -38,6 +38,7 @@ from ..models.bundle import ModelBundle
 from ..stream.offline import TrackedSequence, track_video
 from ..stream.stages import PipelineOptions
 from ..vision import video as video_io
+from ..vision.background import largest_blob
 from ..vision.calibrate import calibrate_video
 from ..vision.camera import Camera
 from ..vision.video_background import fit_background
@@ -134,15 +135,6 @@ def heading_errors(tracked: TrackedSequence, label: ClipLabel) -> np.ndarray:
     return np.abs(body_frame.wrap_angle(tracked.headings[ok] - expected))
 
 
-def person_mask(silhouette: np.ndarray) -> np.ndarray:
-    """The largest connected blob of ``silhouette`` ``(H, W)`` bool (the person), bool."""
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(silhouette.astype(np.uint8), connectivity=8)
-    if count < 2:
-        return np.zeros_like(silhouette, bool)
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return labels == largest
-
-
 def raised_hands(silhouette: np.ndarray) -> tuple[np.ndarray, float]:
     """Hands the silhouette shows raised beside or above the head, and the silhouette's height.
 
@@ -154,7 +146,7 @@ def raised_hands(silhouette: np.ndarray) -> tuple[np.ndarray, float]:
 
     Returns ``(hands (k, 2) float pixels (x, y), k in 0..2, height in pixels)``.
     """
-    person = person_mask(silhouette)
+    person = largest_blob(silhouette)
     rows = np.flatnonzero(person.any(axis=1))
     if len(rows) == 0:
         return np.empty((0, 2)), 0.0

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..vision.background import make_subtractor
 from ..vision.camera import Camera
+from ..vision.facing import FacingCue
 from .posestream import frame_record
 from .stages import BackgroundStage, Frame, PipelineOptions, TrackerStage, TrellisStage, check_bundle, make_tracker
 
@@ -53,7 +54,7 @@ class LiveSession:
         if self._background is None:
             self._background_frames.append(image)
             if len(self._background_frames) >= self.warmup_frames:
-                self._background = BackgroundStage(make_subtractor("horprasert").fit(self._background_frames))
+                self._background = BackgroundStage(make_subtractor("horprasert").fit(self._background_frames), FacingCue())
                 self._background_frames = []
             return []
         frame = Frame(index=index, timestamp=index / self.fps, image=image)

@@ -18,6 +18,7 @@ Units: metres, world frame y up, floor y = 0.
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from collections.abc import Callable, Iterable
@@ -32,6 +33,7 @@ from ..errors import InputError
 from ..npzfile import read_npz
 from ..vision import video as video_io
 from ..vision.camera import Camera
+from ..vision.facing import Facing, FacingCue
 from ..vision.video_background import fit_background
 from . import stages
 from .smoothing import check_window, smooth_poses
@@ -125,17 +127,19 @@ class TrackedSequence:
 
 
 def track_silhouettes(tracker, silhouettes: Iterable[np.ndarray], fps: float,
-                      progress: Callable[[int], None] | None = None) -> TrackedSequence:
+                      progress: Callable[[int], None] | None = None,
+                      facings: Iterable[bool] | None = None) -> TrackedSequence:
     """Run ``tracker`` (an :class:`AnnealedParticleFilter`) over ``(H, W)`` bool silhouettes.
 
     Only the tracker's ``step`` is timed (``seconds``), so the silhouettes may be produced
     lazily (decoded and background-subtracted as they are consumed). ``progress`` is called
-    with the number of frames done.
+    with the number of frames done. ``facings``: for each silhouette, where the frame shows the
+    person facing (:class:`~pipeline.vision.facing.FacingCue`; None: no cue).
     """
     results, seconds = [], 0.0
-    for silhouette in silhouettes:
+    for silhouette, facing in zip(silhouettes, facings if facings is not None else itertools.repeat(Facing.UNKNOWN)):
         started = time.perf_counter()
-        results.append(tracker.step(silhouette))
+        results.append(tracker.step(silhouette, facing))
         seconds += time.perf_counter() - started
         if progress is not None:
             progress(len(results))
@@ -179,9 +183,14 @@ def track_video(video_path: str | Path, bundle, options=None, camera: Camera | N
     camera = camera.scaled(*size) if camera is not None else stages.load_camera(options.camera, size)
     subtractor = fit_background(video_path, size, background_frames=options.background_frames,
                                 background_clip=options.background_clip, background_image=options.background_image)
-    tracker = in_process_tracker(bundle, camera, options)
-    frames = video_io.read_frames(video_path, max_frames=options.max_frames, size=size)
-    result = track_silhouettes(tracker, (subtractor.apply(f) for f in frames), info.fps, progress)
+    tracker = in_process_tracker(bundle, camera, options, fps=info.fps)
+    originals = video_io.read_frames(video_path, max_frames=options.max_frames)
+    facing_cue = FacingCue()
+    seen = ((silhouette, facing_cue(original, silhouette))
+            for original in originals for silhouette in [subtractor.apply(video_io.at_size(original, size))])
+    for_silhouettes, for_facings = itertools.tee(seen)  # consumed in step: holds one frame
+    result = track_silhouettes(tracker, (s for s, _ in for_silhouettes), info.fps, progress,
+                               facings=(f for _, f in for_facings))
     result.camera = camera.scaled(info.width, info.height)
     return result
 
@@ -203,10 +212,10 @@ def smooth_track(tracked: TrackedSequence, half_window: int = 12, lead: int | No
                            tracked.fps, tracked.camera, tracked.seconds)
 
 
-def in_process_tracker(bundle, camera: Camera, options, **overrides):
+def in_process_tracker(bundle, camera: Camera, options, fps: float | None = None, **overrides):
     """The pipeline's tracker (:func:`pipeline.stream.stages.make_tracker`), in this process: frames
     are tracked one after another here, so a child process would only add its messaging."""
-    return stages.make_tracker(bundle, camera, replace(options, tracker_process=False), **overrides)
+    return stages.make_tracker(bundle, camera, replace(options, tracker_process=False), fps, **overrides)
 
 
 def tracking_sheet(video_path: str | Path, tracked: TrackedSequence, indices, columns: int = 4,

@@ -26,6 +26,7 @@ from ..errors import InputError
 from ..vision import video as video_io
 from ..vision.apf import AnnealedParticleFilter
 from ..vision.camera import Camera
+from ..vision.facing import Facing, FacingCue
 from ..vision.render import BodyColours, body_depth, render_body, soft_shadow
 from ..vision.tracker_settings import TrackerSettings
 from ..vision.video_background import fit_background
@@ -47,7 +48,9 @@ class Frame:
     index : frame number in the video, from 0.
     timestamp : seconds from the start of the video.
     image : ``(H, W, 3)`` uint8 BGR at the processing size.
+    original : the frame at the video's own size, for the facing cue (None from the tracker on).
     silhouette : ``(H, W)`` bool foreground mask (background subtraction).
+    facing : where the frame shows the person facing (:class:`~pipeline.vision.facing.FacingCue`).
     a_pose : ``(14, 3)`` tracked person, world metres (NaN where no one is tracked); from the
         trellis stage on, with root and heading smoothed (``PipelineOptions.smooth_frames``).
     state : the tracker's HMM state; confidence : the tracker's confidence in [0, 1].
@@ -58,7 +61,9 @@ class Frame:
     index: int
     timestamp: float
     image: np.ndarray
+    original: np.ndarray | None = None
     silhouette: np.ndarray | None = None
+    facing: Facing = Facing.UNKNOWN
     a_pose: np.ndarray | None = None
     state: int | None = None
     confidence: float = 0.0
@@ -114,15 +119,20 @@ class PipelineOptions:
 
 # --- stages ---------------------------------------------------------------------------------
 class BackgroundStage(Stage):
-    """Silhouettes by background subtraction (Horprasert by default)."""
+    """Silhouettes by background subtraction (Horprasert by default), and where the frame shows
+    the person facing (``facing_cue``: a :class:`~pipeline.vision.facing.FacingCue`, or None for no cue)."""
 
     name = "background"
 
-    def __init__(self, subtractor):
+    def __init__(self, subtractor, facing_cue: FacingCue | None = None):
         self.subtractor = subtractor
+        self.facing_cue = facing_cue
 
     def process(self, frame: Frame) -> list[Frame]:
         frame.silhouette = self.subtractor.apply(frame.image)
+        if self.facing_cue is not None:
+            frame.facing = self.facing_cue(frame.image if frame.original is None else frame.original, frame.silhouette)
+        frame.original = None  # the video's own size is needed no further
         return [frame]
 
 
@@ -138,7 +148,7 @@ class TrackerStage(Stage):
         self.confidence_sum = 0.0
 
     def process(self, frame: Frame) -> list[Frame]:
-        result = self.tracker.step(frame.silhouette)
+        result = self.tracker.step(frame.silhouette, frame.facing)
         frame.a_pose = np.asarray(result.pose, float)
         frame.state = None if result.state is None or result.state < 0 else int(result.state)
         frame.confidence = float(result.confidence)
@@ -322,19 +332,21 @@ def load_camera(path: str | None, size: tuple[int, int]) -> Camera:
     return Camera.load(path).scaled(*size)
 
 
-def make_tracker(bundle, camera: Camera, options: PipelineOptions, **overrides):
+def make_tracker(bundle, camera: Camera, options: PipelineOptions, fps: float | None = None, **overrides):
     """The annealed particle filter with the bundle's single-person PCA + HMM as its dynamics
-    (in a child process when ``options.tracker_process``); ``overrides``: fields of its
+    (in a child process when ``options.tracker_process``) for a video of ``fps`` frames per
+    second (None: the bundle's own rate); ``overrides``: fields of its
     :class:`~pipeline.vision.tracker_settings.TrackerSettings` beyond what the options set (e.g. a fixed ``scale``)."""
     settings = replace(TrackerSettings(n_layers=options.layers, n_particles=options.particles,
-                                       scale=None if options.estimate_size else 1.0), **overrides)
+                                       scale=None if options.estimate_size else 1.0,
+                                       fps=bundle.fps if fps is None else fps, model_fps=bundle.fps), **overrides)
     tracker = ProcessTracker if options.tracker_process else AnnealedParticleFilter
     return tracker(bundle.pca_a, bundle.hmm, camera, bundle.stature or 1.75, settings, options.seed)
 
 
 def _frames(video_path: Path, size: tuple[int, int], fps: float, max_frames: int | None) -> Iterator[Frame]:
-    for index, image in enumerate(video_io.read_frames(video_path, max_frames=max_frames, size=size)):
-        yield Frame(index=index, timestamp=index / fps, image=image)
+    for index, original in enumerate(video_io.read_frames(video_path, max_frames=max_frames)):
+        yield Frame(index=index, timestamp=index / fps, image=video_io.at_size(original, size), original=original)
 
 
 def check_bundle(bundle) -> None:
@@ -350,10 +362,10 @@ def _build(video_path: Path, bundle, out_dir: Path, options: PipelineOptions, st
     camera = load_camera(options.camera, size)
     subtractor = fit_background(video_path, size, background_frames=options.background_frames,
                                 background_clip=options.background_clip, background_image=options.background_image)
-    tracker = TrackerStage(make_tracker(bundle, camera, options))
+    tracker = TrackerStage(make_tracker(bundle, camera, options, fps=info.fps))
     poses = PoseOutput(out_dir / "poses.msgpack", stream, tracked=lambda: tracker.frames_done)
     stages = [
-        BackgroundStage(subtractor),
+        BackgroundStage(subtractor, FacingCue()),
         tracker,
         TrellisStage(bundle, options.lag, poses, smooth_frames=options.smooth_frames),
         RenderStage(camera, skeleton.height(bundle.b_poses), options.overlay_skeleton, a_stature=bundle.stature),

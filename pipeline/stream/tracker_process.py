@@ -25,6 +25,7 @@ from ..models.pca import PCA
 from ..skeleton import N_JOINTS
 from ..vision.apf import AnnealedParticleFilter
 from ..vision.camera import Camera
+from ..vision.facing import Facing
 from ..vision.tracker_settings import TrackerSettings
 
 _RESULT_SIZE = N_JOINTS * 3 + 2 + 3  # pose, root, heading, state, confidence
@@ -63,7 +64,9 @@ def _result_vector(result) -> np.ndarray:
 
 
 def _serve(connection) -> None:
-    """The child's loop: set-up message, then one silhouette in, one result out, until b""."""
+    """The child's loop: set-up message, then one frame in (a byte of the frame's
+    :class:`~pipeline.vision.facing.Facing`, then the silhouette's packed bits), one result
+    out, until b""."""
     try:
         pca, hmm, camera, stature, settings, random_state = _decode_setup(connection.recv_bytes())
         tracker = AnnealedParticleFilter(pca, hmm, camera, stature, settings, random_state)
@@ -80,8 +83,10 @@ def _serve(connection) -> None:
         if not message:
             return
         try:
-            silhouette = np.unpackbits(np.frombuffer(message, np.uint8), count=shape[0] * shape[1]).reshape(shape).astype(bool)
-            connection.send_bytes(b"R" + _result_vector(tracker.step(silhouette)).tobytes())
+            facing = Facing(message[0])
+            bits = np.frombuffer(message, np.uint8, offset=1)
+            silhouette = np.unpackbits(bits, count=shape[0] * shape[1]).reshape(shape).astype(bool)
+            connection.send_bytes(b"R" + _result_vector(tracker.step(silhouette, facing)).tobytes())
         except Exception as exc:  # noqa: BLE001
             connection.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
 
@@ -131,11 +136,11 @@ class ProcessTracker:
             raise TrackerProcessError(reply[1:].decode(errors="replace"))
         return reply
 
-    def step(self, silhouette: np.ndarray) -> TrackResultView:
+    def step(self, silhouette: np.ndarray, facing: Facing = Facing.UNKNOWN) -> TrackResultView:
         silhouette = np.asarray(silhouette, bool)
         if silhouette.shape != self._shape:
             raise ValueError(f"silhouette is {silhouette.shape}, the tracker's camera is {self._shape}")
-        self._connection.send_bytes(np.packbits(silhouette).tobytes())
+        self._connection.send_bytes(bytes([int(facing)]) + np.packbits(silhouette).tobytes())
         reply = self._receive()
         return TrackResultView(np.frombuffer(reply[1:], np.float64).copy())
 

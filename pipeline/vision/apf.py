@@ -68,6 +68,7 @@ from ..errors import InputError
 from .annealing import circular_mean, survival_beta, systematic_resample
 from .body_model import ConeBodyModel, Likelihood, Observation, open_silhouette, outline_offset
 from .camera import Camera
+from .facing import Facing
 from .render import project_silhouette
 from .tracker_settings import TrackerSettings
 
@@ -139,6 +140,22 @@ def _silhouette_stature(mask: np.ndarray, camera: Camera, margin: float = 0.0) -
     lowest = np.flatnonzero(mask[rows[-1]])
     bottom = np.array([np.median(lowest), rows[-1] - margin])
     return height_above_floor(camera, bottom, rows[0] - 0.5 + margin)
+
+
+#: The walking direction and speed are measured over the roots of this many seconds of frames.
+WALK_WINDOW_S = 0.5
+
+
+def transition_power(transmat: np.ndarray, steps: float) -> np.ndarray:
+    """The row-stochastic ``(S, S)`` matrix of ``steps`` (> 0) steps of ``transmat``: its integer
+    powers, interpolated linearly between the two around a fractional ``steps`` (``steps`` < 1:
+    between staying put and one step)."""
+    if steps == 1.0:
+        return transmat
+    low = int(np.floor(steps))
+    below = np.linalg.matrix_power(transmat, low)
+    fraction = steps - low
+    return below if fraction == 0.0 else (1.0 - fraction) * below + fraction * (below @ transmat)
 
 
 class AnnealedParticleFilter:
@@ -215,7 +232,13 @@ class AnnealedParticleFilter:
         # that took a wrong branch would otherwise never reach the right states again.
         jump = self.settings.state_jump
         moves = (1.0 - jump) * transmat / transmat.sum(axis=1, keepdims=True) + jump * entry
-        self._cumulative = np.cumsum(moves, axis=1)
+        steps = self.settings.steps_per_frame
+        self._cumulative = np.cumsum(transition_power(moves, steps), axis=1)
+        # One frame of the video spans `steps` steps of the dynamics (1 at the model's own rate).
+        if steps == 1.0:
+            self._pull, self._noise_growth = self.settings.pull, 1.0
+        else:
+            self._pull, self._noise_growth = 1.0 - (1.0 - self.settings.pull) ** steps, float(np.sqrt(steps))
         self.n_components, self.n_states = k, n_states
 
     # -- public API --------------------------------------------------------------------------
@@ -241,16 +264,22 @@ class AnnealedParticleFilter:
         self._set_scale(1.0 if self.settings.scale is None else self.settings.scale)
         self._offsets: deque[float] = deque(maxlen=self.settings.margin_window)  # measured silhouette margins
         self._tracked_frames = 0
-        self._roots: deque[np.ndarray] = deque(maxlen=15)
-        self._walk_weight, self._walk_direction = 0.0, 0.0
+        self._roots: deque[np.ndarray] = deque(maxlen=max(3, round(WALK_WINDOW_S * self.settings.fps)))
+        self._walk_weight, self._walk_direction, self._walk_along_sight = 0.0, 0.0, 0.0
+        self._facing = Facing.UNKNOWN
         self.root = np.zeros((self.settings.n_particles, 2))
         self.heading = np.zeros(self.settings.n_particles)
         self.coefficients = np.zeros((self.settings.n_particles, self.n_components))
         self.states = np.zeros(self.settings.n_particles, dtype=np.intp)
         self.weights = np.full(self.settings.n_particles, 1.0 / self.settings.n_particles)
 
-    def step(self, silhouette: np.ndarray) -> TrackResult:
-        """Track one frame: ``silhouette`` ``(H, W)`` bool at the camera's size → :class:`TrackResult`."""
+    def step(self, silhouette: np.ndarray, facing: Facing = Facing.UNKNOWN) -> TrackResult:
+        """Track one frame: ``silhouette`` ``(H, W)`` bool at the camera's size → :class:`TrackResult`.
+
+        ``facing``: where the frame shows the person facing (:class:`~pipeline.vision.facing.FacingCue`):
+        headings that way are favoured (``face_prior``); :attr:`Facing.UNKNOWN` says nothing.
+        """
+        self._facing = Facing(facing)
         obs = Observation.from_silhouette(silhouette, self.camera, working_width=self.settings.working_width,
                                           open_size=self.settings.opening, margin=self.current_margin)
         if obs.empty:
@@ -496,10 +525,11 @@ class AnnealedParticleFilter:
         draw = rng.random(n)
         states = np.minimum(np.count_nonzero(self._cumulative[states] < draw[:, None], axis=1), self.n_states - 1)
         self.states = states
-        self.coefficients = (self.coefficients + self.settings.pull * (self._means[states] - self.coefficients)
-                             + self._state_noise(states, self.settings.dynamics_noise))
-        self.root = self.root + self._velocity + self.settings.root_noise * rng.standard_normal((n, 2))
-        self.heading = self.heading + self._turn + self.settings.heading_noise * rng.standard_normal(n)
+        growth = self._noise_growth
+        self.coefficients = (self.coefficients + self._pull * (self._means[states] - self.coefficients)
+                             + self._state_noise(states, growth * self.settings.dynamics_noise))
+        self.root = self.root + self._velocity + growth * self.settings.root_noise * rng.standard_normal((n, 2))
+        self.heading = self.heading + self._turn + growth * self.settings.heading_noise * rng.standard_normal(n)
         self.weights = np.full(n, 1.0 / n)
 
     def _diffuse(self, scale: float, wide: float) -> None:
@@ -520,7 +550,12 @@ class AnnealedParticleFilter:
         for layer in range(n_layers):
             cost = self.likelihood(self.poses(self.root, self.heading, self.coefficients), obs)
             if self._walk_weight > 0:
-                cost = cost + self._walk_weight * np.sin(self.heading - self._walk_direction) ** 2
+                off = self.heading - self._walk_direction
+                along = self._walk_along_sight  # toward or away from the camera: the sign is unsure
+                cost = cost + self._walk_weight * ((1.0 - along) * 0.5 * (1.0 - np.cos(off)) + along * np.sin(off) ** 2)
+            if self._facing != Facing.UNKNOWN and self.settings.face_prior > 0:
+                shown = self._shown_heading(self._facing)
+                cost = cost + self.settings.face_prior * 0.5 * (1.0 - np.cos(self.heading - shown))
             beta = survival_beta(cost, self.settings.survival_rate)
             w = np.exp(-beta * (cost - cost.min()))
             self.weights = w / w.sum()
@@ -582,8 +617,19 @@ class AnnealedParticleFilter:
         base = self._base_body
         self.body = self.likelihood.body = base if scale == 1.0 else base.with_stature(base.stature * scale)
 
+    def _shown_heading(self, facing: Facing) -> np.ndarray:
+        """``(P,)`` the heading each particle's root would have to face as ``facing`` shows:
+        toward the camera, or across the line of sight to image right or left."""
+        towards = self.camera.position[[0, 2]] - self.root  # (P, 2) floor (x, z) toward the camera
+        if facing != Facing.CAMERA:
+            across = np.stack([towards[:, 1], -towards[:, 0]], axis=-1)  # perpendicular on the floor
+            image_right = self.camera.rotation[0, [0, 2]]
+            sign = np.sign(across @ image_right)
+            towards = across * np.where(sign == 0, 1.0, sign)[:, None] * (1.0 if facing == Facing.IMAGE_RIGHT else -1.0)
+        return np.arctan2(-towards[:, 1], towards[:, 0])  # forward (cos h, 0, -sin h)
+
     def _update_walk(self, result: TrackResult) -> None:
-        """Update the walking-direction prior from the last 15 estimated roots (see ``walk_prior``)."""
+        """Update the walking-direction prior from the last :data:`WALK_WINDOW_S` of estimated roots (see ``walk_prior``)."""
         self._roots.append(result.root)
         self._walk_weight = 0.0
         if len(self._roots) == self._roots.maxlen:
@@ -592,6 +638,8 @@ class AnnealedParticleFilter:
             low, high = self.settings.walk_speeds
             self._walk_weight = self.settings.walk_prior * float(np.clip((speed - low) / (high - low), 0.0, 1.0))
             self._walk_direction = float(np.arctan2(-travel[1], travel[0]))
+            sight = self._roots[-1] - self.camera.position[[0, 2]]
+            self._walk_along_sight = float(abs(travel @ sight) / (np.linalg.norm(travel) * np.linalg.norm(sight) + 1e-12))
 
     def _update_velocity(self, result: TrackResult) -> None:
         if self._last is not None:

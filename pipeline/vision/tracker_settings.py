@@ -68,11 +68,22 @@ class TrackerSettings:
         ``(low, high)``, ``low <= 1 <= high``. A model trained on one person and a camera
         watching another sees a taller or shorter body, which otherwise looks nearer or
         farther and fits worse.
-    walk_prior, walk_speeds, fps : when the tracked root has moved faster than
-        ``walk_speeds[0]`` m/s over the last 15 frames (fully from ``walk_speeds[1]`` m/s), the
-        annealing cost gains ``walk_prior × sin²(heading − direction of travel)``: people
-        face the way they walk (or walk straight back), which a silhouette seen from the
-        front hardly shows. ``fps`` is the frame rate of the silhouettes, frames per second.
+    walk_prior, walk_speeds : when the tracked root has moved faster than ``walk_speeds[0]``
+        m/s over the last 0.5 s (fully from ``walk_speeds[1]`` m/s), the annealing cost gains
+        ``walk_prior × ((1 − c) (1 − cos Δ) / 2 + c sin² Δ)``, ``Δ`` the heading's difference
+        from the direction of travel and ``c`` the |cosine| between travel and line of sight:
+        people face the way they walk, which a silhouette seen from the side hardly shows (the
+        ``sin²`` form alone let the tracked person walk backwards across the image); toward or
+        away from the camera the tracked depth is too unsure to tell which, so there it only
+        says "along the line of travel".
+    face_prior : when the frame shows where the person faces (a frontal face: the camera; a
+        face seen from the side: image right or left; :class:`~pipeline.vision.facing.FacingCue`),
+        the annealing cost gains ``face_prior × (1 − cos(heading − that direction)) / 2``.
+    fps, model_fps : the frame rate of the silhouettes and the one the dynamics (the HMM) were
+        learnt at, frames per second. Each frame advances the dynamics ``model_fps / fps``
+        steps: the HMM's transition matrix to that power, the pull compounded and the
+        per-frame noises grown by its square root, so a 10 fps video moves as far per frame
+        as three frames of the 30 fps training motion.
     """
 
     n_layers: int = 10
@@ -107,7 +118,9 @@ class TrackerSettings:
     scale_range: tuple[float, float] = (0.85, 1.2)
     walk_prior: float = 0.3
     walk_speeds: tuple[float, float] = (0.6, 0.9)
+    face_prior: float = 0.5
     fps: float = 30.0
+    model_fps: float = 30.0
 
     def __post_init__(self):
         if self.n_layers < 1:
@@ -129,6 +142,8 @@ class TrackerSettings:
             raise InputError("walk_speeds", f"expected two speeds 0 <= low < high in m/s, got {self.walk_speeds!r}")
         if not self.fps > 0:
             raise InputError("fps", f"must be a positive frame rate, got {self.fps}")
+        if not self.model_fps > 0:
+            raise InputError("model_fps", f"must be a positive frame rate, got {self.model_fps}")
         if self.scale is not None and not self.scale > 0:
             raise InputError("scale", f"must be a positive factor, got {self.scale!r}")
         if len(self.scale_range) != 2 or not 0 < self.scale_range[0] <= 1.0 <= self.scale_range[1]:
@@ -139,6 +154,11 @@ class TrackerSettings:
             if value is None and field.type.endswith(" | None"):
                 continue
             object.__setattr__(self, field.name, _AS_TYPE[field.type.removesuffix(" | None")](value))
+
+    @property
+    def steps_per_frame(self) -> float:
+        """How many steps of the dynamics one frame of the silhouettes spans: ``model_fps / fps``."""
+        return self.model_fps / self.fps
 
     @property
     def initial_layers(self) -> int:

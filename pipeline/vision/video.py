@@ -217,8 +217,8 @@ def _decode(
                     f"frame {decoded} decodes as {frame.shape[1]}x{frame.shape[0]}, "
                     f"but the header declares {info.width}x{info.height}",
                 )
-            if size is not None and (frame.shape[1], frame.shape[0]) != tuple(size):
-                frame = cv2.resize(frame, tuple(size), interpolation=cv2.INTER_AREA)
+            if size is not None:
+                frame = at_size(frame, size)
             decoded += 1
             yield frame
     finally:
@@ -397,6 +397,14 @@ class VideoWriter:
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+def at_size(frame: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``frame`` resized to ``size`` ``(width, height)`` as :func:`read_frames` resizes (``INTER_AREA``;
+    the frame itself when it has that size already)."""
+    if (frame.shape[1], frame.shape[0]) == tuple(size):
+        return frame
+    return cv2.resize(frame, tuple(size), interpolation=cv2.INTER_AREA)
 
 
 def processing_size(width: int, height: int, process_width: int) -> tuple[int, int]:

@@ -50,7 +50,7 @@ import inspect
 
 from ...errors import InputError
 from .base import BackgroundSubtractor, stack_frames
-from .cleanup import NO_CLEANUP, MaskCleanup
+from .cleanup import NO_CLEANUP, MaskCleanup, largest_blob
 from .empty_scene import AUTO_BACKGROUND_SAMPLES, BackgroundEstimate, auto_background_step, estimate_background
 from .exposure import (
     CLIPPED_LEVEL,
@@ -77,6 +77,7 @@ from .horprasert import (
 from .opencv import GSOCSubtractor, KNNSubtractor, MOG2Subtractor
 
 __all__ = [
+    "largest_blob",
     "ALPHA_PRIOR",
     "AUTO_BACKGROUND_SAMPLES",
     "BACKGROUND",

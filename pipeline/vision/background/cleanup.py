@@ -19,6 +19,15 @@ import numpy as np
 from ...errors import InputError
 
 
+def largest_blob(mask: np.ndarray) -> np.ndarray:
+    """The largest 8-connected blob of ``mask`` ``(H, W)`` bool (the person, in a one-person
+    scene), as bool; all False when the mask is empty."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(np.asarray(mask, np.uint8), connectivity=8)
+    if count < 2:
+        return np.zeros(np.shape(mask), bool)
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
 def _disk(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
