@@ -20,7 +20,8 @@ from pipeline.models.bundle import TrainingParameters
 from pipeline.motion import Interaction
 
 FAST = TrainingParameters(n_iter=10)
-METRICS = {"mpjpe_mm", "contact_error_mm", "contact_abs_error_mm", "jerk_ratio", "recognised"}
+METRICS = {"mpjpe_mm", "root_relative_mpjpe_mm", "placement_error_mm", "fd", "contact_hit", "contact_onset_error_s",
+           "penetration_frames", "contact_error_mm", "contact_abs_error_mm", "jerk_ratio", "recognised"}
 
 
 def _takes(seed: int, takes: int, frames: int = 60):
@@ -45,12 +46,15 @@ def result(train, test):
 def _check_report(report, takes):
     assert set(report) == {"takes", "frames", "real", "methods"}
     assert report["takes"] == len(takes) and report["frames"] == sum(t.frames for t in takes)
-    assert set(report["real"]) == {"recognised"}
+    assert set(report["real"]) == {"recognised", "fd_real_vs_real", "contact_hit", "contact_onset_error_s",
+                                   "penetration_frames"}
     assert set(report["methods"]) == set(METHODS)
     for figures in report["methods"].values():
         assert set(figures) == METRICS
         assert figures["mpjpe_mm"] > 0 and figures["jerk_ratio"] > 0
         assert 0.0 <= figures["recognised"] <= 1.0
+        assert figures["fd"] >= 0 and 0.0 <= figures["penetration_frames"] <= 1.0
+        assert figures["root_relative_mpjpe_mm"] > 0 and figures["placement_error_mm"] > 0
 
 
 def test_report_keys(result, test):
@@ -110,10 +114,18 @@ def test_untrained_action_is_refused(train):
 
 
 def test_summarise_signed_contact_error():
-    record = {"label": "push", "frames": 10, "real": {"jerk": 2.0, "recognised": True},
-              "methods": {"trellis_viterbi": {"mpjpe": 0.1, "contact": 0.05, "jerk": 4.0, "recognised": False}}}
-    other = {**record, "methods": {"trellis_viterbi": {"mpjpe": 0.3, "contact": -0.01, "jerk": 2.0, "recognised": True}}}
+    touch = {"penetration": 0.0, "contact_hits": None, "contact_frames": None, "onset_error": None}
+    split = {"root_relative_mpjpe": 0.05, "placement_error": 0.05, "features": None}
+    record = {"label": "push", "frames": 10, "space": 0,
+              "real": {"jerk": 2.0, "recognised": True, "features": None, **touch},
+              "methods": {"trellis_viterbi": {"mpjpe": 0.1, "contact": 0.05, "jerk": 4.0, "recognised": False,
+                                              **split, **touch}}}
+    other = {**record, "methods": {"trellis_viterbi": {"mpjpe": 0.3, "contact": -0.01, "jerk": 2.0, "recognised": True,
+                                                       **split, **touch, "contact_hits": 3, "contact_frames": 4,
+                                                       "onset_error": 0.5, "penetration": 0.5}}}
     figures = summarise([record, other])["methods"]["trellis_viterbi"]
+    assert figures["contact_hit"] == 0.75 and figures["contact_onset_error_s"] == 0.5
+    assert figures["penetration_frames"] == pytest.approx(0.25) and figures["fd"] is None
     assert figures["mpjpe_mm"] == pytest.approx(200.0)
     assert figures["contact_error_mm"] == pytest.approx(20.0)
     assert figures["contact_abs_error_mm"] == pytest.approx(30.0)

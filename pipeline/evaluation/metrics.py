@@ -7,8 +7,9 @@ name. Every function works on any joint set.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
-from .. import skeleton
+from .. import body_frame, cones, skeleton
 
 
 def mpjpe(predicted: np.ndarray, truth: np.ndarray) -> float:
@@ -102,3 +103,70 @@ def hand_distance(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...]) -> np.n
 def contact_frame(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...]) -> int:
     """Frame of contact: where the hands of the two people come closest."""
     return int(np.argmin(hand_distance(a, b, joints)))
+
+
+def root_relative_mpjpe(predicted: np.ndarray, truth: np.ndarray, joints: tuple[str, ...]) -> float:
+    """*How it moves*: MPJPE (metres) after moving each pose's floor root (:func:`pipeline.body_frame.root_position`,
+    ``(x, z)``) to the origin, so where the person stands does not count."""
+    predicted, truth = np.asarray(predicted, float), np.asarray(truth, float)
+    if predicted.shape != truth.shape:
+        raise ValueError(f"shapes differ: {predicted.shape} vs {truth.shape}")
+
+    def centred(x):
+        root = body_frame.root_position(x, joints)
+        return x - np.stack([root[..., 0], np.zeros(len(x)), root[..., 1]], axis=-1)[:, None, :]
+
+    return mpjpe(centred(predicted), centred(truth))
+
+
+def placement_error(predicted: np.ndarray, truth: np.ndarray, joints: tuple[str, ...]) -> float:
+    """*Where it stands*: mean floor distance (metres) between the two motions' roots, per frame."""
+    a, b = body_frame.root_position(np.asarray(predicted, float), joints), body_frame.root_position(np.asarray(truth, float), joints)
+    return float(np.linalg.norm(a - b, axis=-1).mean())
+
+
+def frechet_distance(x: np.ndarray, y: np.ndarray) -> float:
+    """Fréchet distance between Gaussians fitted to two samples ``(N, D)`` and ``(M, D)``:
+    ``|mu_x - mu_y|^2 + tr(S_x + S_y - 2 (S_x S_y)^(1/2))`` (the FID formula), in the samples'
+    units squared. 0 for the same distribution; grows with a shifted mean or a different spread."""
+    x, y = np.atleast_2d(np.asarray(x, float)), np.atleast_2d(np.asarray(y, float))
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"feature sizes differ: {x.shape[1]} vs {y.shape[1]}")
+    if len(x) < 2 or len(y) < 2:
+        raise ValueError(f"need at least 2 samples each, got {len(x)} and {len(y)}")
+    mx, my = x.mean(axis=0), y.mean(axis=0)
+    sx, sy = np.atleast_2d(np.cov(x, rowvar=False)), np.atleast_2d(np.cov(y, rowvar=False))
+    root = scipy.linalg.sqrtm(sx @ sy)
+    if np.iscomplexobj(root):
+        root = root.real  # round-off of a product of PSD matrices
+    return float(max(np.sum((mx - my) ** 2) + np.trace(sx + sy - 2.0 * root), 0.0))
+
+
+def contact_hits(real_contact: np.ndarray, generated_distance: np.ndarray, hit: float = 0.04) -> tuple[int, int]:
+    """``(hits, frames)``: of the frames and pairs where the real pair is in contact
+    (``real_contact`` ``(T, P)`` bool), how many have the generated contact joint within
+    ``hit`` metres of A's contact point (``generated_distance`` ``(T, P)``, absolute value)."""
+    real_contact = np.asarray(real_contact, bool)
+    close = np.abs(np.asarray(generated_distance, float)) <= hit
+    return int(np.sum(close & real_contact)), int(real_contact.sum())
+
+
+def contact_onset_error(real_contact: np.ndarray, generated_contact: np.ndarray, fps: float) -> float | None:
+    """Seconds between the first real and the first generated contact frame (any pair;
+    ``(T, P)`` bool each); a generated partner that never touches counts as touching at the end
+    of the take. None when the real pair never touches."""
+    real_any, generated_any = np.any(real_contact, axis=1), np.any(generated_contact, axis=1)
+    if not real_any.any():
+        return None
+    real_onset = int(np.argmax(real_any))
+    generated_onset = int(np.argmax(generated_any)) if generated_any.any() else len(real_any)
+    return abs(generated_onset - real_onset) / fps
+
+
+def penetration_fraction(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...], checked: np.ndarray,
+                         stature_a: float, stature_b: float, threshold: float = 0.01) -> float:
+    """Fraction of frames where any ``checked`` ``(S, S)`` pair of cones (A's, B's) overlaps by more
+    than ``threshold`` metres (:func:`pipeline.cones.cone_overlap`)."""
+    depth, _ = cones.cone_overlap(np.asarray(a, float), np.asarray(b, float), joints, stature_a, stature_b)
+    depth = np.where(checked, depth, -np.inf).reshape(len(a), -1)
+    return float(np.mean(depth.max(axis=1) > threshold))

@@ -5,7 +5,8 @@ Every bone keeps the length it has in :func:`pipeline.skeleton.rest_pose` for th
 stature, so bone lengths are exactly constant over a motion: the trunk (head, neck, shoulders,
 hips) is one rigid body (all 16 cone segments except the limbs keep their length too), and
 each limb is solved from its root (shoulder or hip) to a target (wrist or ankle) with the
-middle joint (elbow or knee) bent towards a pole direction.
+middle joint (elbow or knee) bent towards a pole direction (:func:`pipeline.two_bone.two_bone_ik`,
+in the base layer because the friend's contact correction uses it too).
 
 All functions are vectorised over frames: inputs ``(T, ...)``, outputs ``(T, ...)``.
 """
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import skeleton
+from ..two_bone import two_bone_ik
 
 I = skeleton.INDEX
 SIDES = ("left", "right")
@@ -114,37 +116,6 @@ def trunk_rotation(heading: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> 
     """``(T, 3, 3)`` orientation of the trunk: turn by ``heading`` about +y (0 faces +x), lean
     forward by ``pitch`` and to the right by ``roll`` (radians, body frame)."""
     return skeleton.heading_rotation(heading) @ rotation_z(-np.asarray(pitch)) @ rotation_x(roll)
-
-
-def two_bone_ik(root: np.ndarray, target: np.ndarray, upper: float, lower: float, pole: np.ndarray):
-    """Analytic two-bone inverse kinematics.
-
-    Parameters
-    ----------
-    root, target : ``(..., 3)`` positions of the limb's root (shoulder, hip) and of the goal for
-        its end (wrist, ankle).
-    upper, lower : bone lengths, metres.
-    pole : ``(..., 3)`` direction the middle joint (elbow, knee) bends towards; only its part
-        perpendicular to root → target matters.
-
-    Returns
-    -------
-    ``(middle, end, extension)``: ``(..., 3)`` joint positions with ``|middle - root| = upper``
-    and ``|end - middle| = lower`` exactly, and ``(...)`` the root-to-target distance over
-    ``upper + lower``. ``end`` equals ``target`` where the target is within reach; otherwise it
-    lies on the line towards the target at the longest reach.
-    """
-    reach = target - root
-    distance = np.linalg.norm(reach, axis=-1)
-    axis = reach / np.maximum(distance, 1e-9)[..., None]
-    d = np.clip(distance, abs(upper - lower) + 1e-6, (upper + lower) * (1.0 - 1e-7))
-    bend = pole - np.sum(pole * axis, axis=-1, keepdims=True) * axis
-    bend /= np.maximum(np.linalg.norm(bend, axis=-1, keepdims=True), 1e-9)
-    along = (upper**2 - lower**2 + d**2) / (2.0 * d)
-    across = np.sqrt(np.maximum(upper**2 - along**2, 0.0))
-    middle = root + along[..., None] * axis + across[..., None] * bend
-    end = root + d[..., None] * axis
-    return middle, end, distance / (upper + lower)
 
 
 def soft_minimum(values: np.ndarray, softness: float, axis: int = 0) -> np.ndarray:

@@ -49,10 +49,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .. import body_frame, skeleton
+from .. import body_frame, cones, skeleton
 from ..errors import InputError
 from ..motion import Interaction
 from ..npzfile import read_npz
+from .contact import ContactCorrector, ContactModel, phase_features
 from .dual_hmm import DualHMM
 from .hmm import GaussianHMM, select_n_states
 from .online import OnlineTrellis
@@ -82,6 +83,14 @@ class TrainingParameters:
         frame) by the action's mean, keeping the motion about it.
     n_candidates, n_carried, continuity_weight, velocity_weight, timeline_weight,
         blend_frames : the trellis's (see :class:`pipeline.models.trellis.TrellisGenerator`).
+    contact : learn where and when the pairs touch (:class:`pipeline.models.contact.ContactModel`)
+        and make the generated friend touch the person, and not pass into them, accordingly.
+    phase_features : add the interaction's phase to D4 — per contact pair, the distance from
+        A's joint to where B's site meets it and its change per frame
+        (:func:`pipeline.models.contact.phase_features`) — so the friend reaches out as A does.
+        Off by default: on the synthesised test seeds it made the handshake's contact start
+        1.3 s off instead of 0.13 s (docs/models.md).
+    contact_blend_s : seconds over which a contact eases in and out.
 
     The trellis defaults (64 nearest candidates plus the successors of the 8 best paths, a
     seam priced at 10 ordinary frame steps, A's velocity over 1 frame) were selected by
@@ -103,6 +112,9 @@ class TrainingParameters:
     velocity_weight: float = 1.0
     timeline_weight: float = 10.0
     blend_frames: int = 8
+    contact: bool = True
+    phase_features: bool = False
+    contact_blend_s: float = 0.2
 
     def trellis(self, method: str) -> TrellisGenerator:
         return TrellisGenerator(
@@ -170,6 +182,9 @@ class ModelBundle:
         ``normalise_placement``).
     lengths : ``(n_takes,)`` frames per training take, summing to ``N``.
     parameters : :class:`TrainingParameters`.
+    contact : :class:`pipeline.models.contact.ContactModel` learnt from the training pairs (its
+        ``weights_`` row ``i`` belongs to training frame ``i``), or None (bundles from before
+        contact was learnt, or ``parameters.contact`` off): the friend is then not corrected.
     info : the rest of the metadata: ``stature`` (A's stature in metres, ``{"mean", "std",
         "per_take"}``, or None for joint sets other than the canonical 14), ``b_root_offset``
         (B's mean floor position ``(x, z)`` in A's reference frame, metres: x ahead of A, z to
@@ -179,7 +194,7 @@ class ModelBundle:
 
     def __init__(self, action: str, joints, fps: float, pca_a: PCA, hmm: GaussianHMM, pca_b: PCA,
                  dual: DualHMM, a_poses: np.ndarray, b_poses: np.ndarray, lengths: np.ndarray,
-                 parameters: TrainingParameters, info: dict):
+                 parameters: TrainingParameters, info: dict, contact: ContactModel | None = None):
         self.action = action
         self.joints = tuple(joints)
         self.fps = float(fps)
@@ -189,6 +204,7 @@ class ModelBundle:
         self.lengths = np.asarray(lengths, dtype=np.int64)
         self.parameters = parameters
         self.info = dict(info)
+        self.contact = contact
         self._generators: dict[str, TrellisGenerator] = {}
         self._pose_index: cKDTree | None = None
 
@@ -217,15 +233,34 @@ class ModelBundle:
         online generation sees the same features as offline.
         """
         z = self.a_coefficients(a_local)
-        if not self.parameters.a_velocity:
-            return z
         lengths = np.asarray(lengths if lengths is not None else [len(z)], dtype=np.int64)
-        t = np.arange(len(z))
-        take_start = np.repeat(np.cumsum(lengths) - lengths, lengths)
-        back = np.maximum(t - self.parameters.velocity_frames, take_start)
-        span = t - back
-        velocity = (z - z[back]) / np.maximum(span, 1)[:, None]
-        return np.hstack([z, velocity])
+        parts = [z]
+        if self.parameters.a_velocity:
+            t = np.arange(len(z))
+            take_start = np.repeat(np.cumsum(lengths) - lengths, lengths)
+            back = np.maximum(t - self.parameters.velocity_frames, take_start)
+            span = t - back
+            parts.append((z - z[back]) / np.maximum(span, 1)[:, None])
+        if self.uses_phase:
+            parts.append(phase_features(a_local, self.contact, lengths))
+        return np.hstack(parts) if len(parts) > 1 else z
+
+    @property
+    def uses_phase(self) -> bool:
+        """Whether D4 sees the interaction's phase (``phase_features`` and contact pairs learnt)."""
+        return bool(self.parameters.phase_features and self.contact is not None and self.contact.n_pairs)
+
+    def corrector(self) -> ContactCorrector | None:
+        """The contact and interpenetration correction of generated friends, or None without a
+        contact model."""
+        if self.contact is None or not self.parameters.contact:
+            return None
+        return ContactCorrector(self.contact, self.joints, self.stature or cones.DEFAULT_STATURE,
+                                cones.stature_of(self.b_poses, self.joints))
+
+    def contact_weights(self, rows) -> np.ndarray:
+        """``(T,)`` chosen training rows → ``(T, P)`` their contact weights."""
+        return self.contact.weights_[np.asarray(rows, np.intp)]
 
     def reference_frame(self, a_motion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A's reference frame per frame: world ``(T, J, 3)`` → ``(root (T, 2), heading (T,))``."""
@@ -280,7 +315,12 @@ class ModelBundle:
             emitted = [b for pose in a for _, b in online.push(pose)] + [b for _, b in online.flush()]
             return np.stack(emitted)
         a_local = body_frame.to_body_frame(a, self.joints)[0]
-        return self._place(self.generator(method).generate(self.a_features(a_local)), a)
+        generator = self.generator(method)
+        b = self._place(generator.generate(self.a_features(a_local)), a)
+        corrector = self.corrector()
+        if corrector is None:
+            return b
+        return corrector.correct(a, b, self.reference_frame(a)[1], self.contact_weights(generator.indices_))
 
     def nearest_neighbour(self, a_motion) -> np.ndarray:
         """Baseline: per frame, B's training frame paired with the nearest A pose (Mahalanobis
@@ -329,6 +369,7 @@ class ModelBundle:
             "n_states": self.n_states,
             "components": {"a": int(self.pca_a.n_components_), "b": int(self.pca_b.n_components_)},
             "parameters": asdict(self.parameters),
+            **({"contact": self.contact.metadata()} if self.contact is not None else {}),
             **self.info,
         }
 
@@ -343,6 +384,8 @@ class ModelBundle:
         arrays["frames.a"] = self.a_poses
         arrays["frames.b"] = self.b_poses
         arrays["frames.lengths"] = self.lengths
+        if self.contact is not None:
+            arrays.update(self.contact.to_arrays("contact"))
         arrays["meta.json"] = np.array(json.dumps(self.metadata()))
         if path.parent and not path.parent.exists():
             raise InputError(path, f"folder {path.parent} does not exist")
@@ -382,6 +425,8 @@ class ModelBundle:
                 a_poses=arrays["frames.a"], b_poses=arrays["frames.b"], lengths=arrays["frames.lengths"],
                 parameters=parameters,
                 info={k: v for k, v in meta.items() if k not in _OWN_META},
+                contact=ContactModel.from_arrays(arrays, "contact", joints, meta["contact"])
+                if "contact.pairs" in arrays else None,
             )
         except InputError as exc:
             raise InputError(path, f"corrupt model bundle: {exc}") from None
@@ -396,10 +441,10 @@ class ModelBundle:
         return bundle
 
 
-_OWN_META = {"format", "version", "action", "joints", "fps", "n_states", "components", "parameters"}
+_OWN_META = {"format", "version", "action", "joints", "fps", "n_states", "components", "parameters", "contact"}
 #: Training parameters added after the first bundles were written, with the values that
 #: reproduce those bundles' generation (a file that lacks a field was made without it).
-_LEGACY_PARAMETERS = {"n_carried": 0, "velocity_frames": 1}
+_LEGACY_PARAMETERS = {"n_carried": 0, "velocity_frames": 1, "contact": False, "phase_features": False}
 #: Training parameters since dropped that files written before still carry: they only changed
 #: the training, whose result the file holds, so they are ignored.
 _RETIRED_PARAMETERS = ("normalise_stature",)
@@ -423,6 +468,7 @@ class OnlineFriend:
         self.bundle = bundle
         self.lag = lag
         self._trellis = OnlineTrellis(bundle.generator("viterbi"), lag=lag)
+        self._corrector = bundle.corrector()
         tau = bundle.parameters.heading_smoothing_s  # the recurrence of smooth_heading, one step at a time
         self._alpha = 1.0 - np.exp(-1.0 / (tau * bundle.fps)) if tau > 0 else 1.0
         self.reset()
@@ -432,7 +478,8 @@ class OnlineFriend:
         self._trellis.reset()
         self._history: deque[np.ndarray] = deque(maxlen=self.bundle.parameters.velocity_frames)
         self._smoothed = 0.0
-        self._frames: dict[int, tuple[np.ndarray, float]] = {}  # t -> (root (2,), heading)
+        self._frames: dict[int, tuple[np.ndarray, float, np.ndarray]] = {}  # t -> (root (2,), heading, A's pose)
+        self._phase: np.ndarray | None = None  # the previous frame's phase distances
         self._t = 0
 
     def push(self, a_pose) -> list[tuple[int, np.ndarray]]:
@@ -442,19 +489,22 @@ class OnlineFriend:
         pose = bundle._check_motion(np.asarray(a_pose, float)[None], name="a_pose")
         local, root, raw = body_frame.to_body_frame(pose, bundle.joints)
         z = bundle.a_coefficients(local)[0]
+        parts = [z]
         if bundle.parameters.a_velocity:
             history = self._history  # the last velocity_frames coefficients, oldest first
-            velocity = (z - history[0]) / len(history) if history else np.zeros_like(z)
+            parts.append((z - history[0]) / len(history) if history else np.zeros_like(z))
             history.append(z)
-            x = np.concatenate([z, velocity])
-        else:
-            x = z
+        if bundle.uses_phase:  # phase_features, one frame: distance, and its change since the last frame
+            distance = phase_features(local, bundle.contact, [1])[0, : bundle.contact.n_pairs]
+            parts.append(np.concatenate([distance, distance - self._phase if self._phase is not None else 0.0 * distance]))
+            self._phase = distance
+        x = np.concatenate(parts) if len(parts) > 1 else z
         raw = float(raw[0])
         if self._t == 0:
             self._smoothed = raw
         else:  # the recurrence of smooth_heading, one step
             self._smoothed += self._alpha * float(body_frame.wrap_angle(raw - self._smoothed))
-        self._frames[self._t] = (root[0], self._smoothed)
+        self._frames[self._t] = (root[0], self._smoothed, pose[0])
         self._t += 1
         return self._place(self._trellis.push(x))
 
@@ -466,10 +516,15 @@ class OnlineFriend:
 
     def _place(self, decided) -> list[tuple[int, np.ndarray]]:
         out = []
-        for t, b_flat in decided:
-            root, heading = self._frames.pop(t)
+        rows = self._trellis.emitted_rows
+        for (t, b_flat), row in zip(decided, rows):
+            root, heading, a_pose = self._frames.pop(t)
             local = b_flat.reshape(len(self.bundle.joints), 3)
-            out.append((t, body_frame.from_body_frame(local, root, heading)))
+            b = body_frame.from_body_frame(local, root, heading)
+            if self._corrector is not None:
+                b = self._corrector.correct(a_pose[None], b[None], np.array([heading]),
+                                            self.bundle.contact_weights([row]))[0]
+            out.append((t, b))
         return out
 
 
@@ -545,6 +600,11 @@ def train_model(interactions: list[Interaction], n_states: int | None = None, se
         b_takes = _normalise_placement(b_takes, joints)
     b_local = np.concatenate(b_takes)
     lengths = np.array([it.frames for it in interactions], dtype=np.int64)
+    # Always learnt (cheap): the evaluation measures contact with it even where it is not enforced.
+    headings = [smooth_heading(body_frame.heading(it.a.positions, joints), fps, parameters.heading_smoothing_s)
+                for it in interactions]
+    contact = ContactModel(blend_s=parameters.contact_blend_s).fit(
+        [it.a.positions for it in interactions], [it.b.positions for it in interactions], headings, joints, fps)
     n = len(a_local)
 
     # (1) PCA of A, (2) the single-person HMM.
@@ -578,7 +638,8 @@ def train_model(interactions: list[Interaction], n_states: int | None = None, se
         "takes": len(interactions),
         "frames": int(n),
     }
-    bundle = ModelBundle(action, joints, fps, pca_a, hmm, pca_b, dual, a_local, b_local, lengths, parameters, info)
+    bundle = ModelBundle(action, joints, fps, pca_a, hmm, pca_b, dual, a_local, b_local, lengths, parameters, info,
+                         contact=contact)
     bundle.generator("viterbi")  # (5) the trellis over the training frames
     bundle.info["train_seconds"] = round(time.perf_counter() - started, 3)
     return bundle

@@ -53,6 +53,8 @@ class OnlineTrellis:
         self._delta: np.ndarray | None = None
         self._arrived = 0  # frames pushed
         self._emitted = 0  # frames emitted
+        #: The training rows of the frames the last :meth:`push` or :meth:`flush` returned, in order.
+        self.emitted_rows: list[int] = []
         self._blender.reset()
 
     def push(self, a_pose) -> list[tuple[int, np.ndarray]]:
@@ -75,18 +77,22 @@ class OnlineTrellis:
         self._columns.append((rows, backpointers))
         self._arrived += 1
         if self._arrived - 1 - self._emitted < self.lag:
+            self.emitted_rows = []
             return []
         return self._emit(count=1)
 
     def flush(self) -> list[tuple[int, np.ndarray]]:
         """End of input: ``[(t, b)]`` for every frame not yet emitted, in order; then :meth:`reset`."""
         out = self._emit(count=self._arrived - self._emitted) if self._arrived else []
+        rows = self.emitted_rows if out else []
         self.reset()
+        self.emitted_rows = rows
         return out
 
     def _emit(self, count: int) -> list[tuple[int, np.ndarray]]:
         """Backtrack from the current best candidate and emit the ``count`` oldest undecided frames."""
         if count == 0:
+            self.emitted_rows = []
             return []
         j = int(np.argmin(self._delta))
         chosen: list[int] = []
@@ -99,6 +105,7 @@ class OnlineTrellis:
                 break
             j = int(backpointers[j])
         chosen.reverse()
+        self.emitted_rows = chosen
         out = []
         for row in chosen:
             out.append((self._emitted, self._blender.step(row)))
