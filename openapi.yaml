@@ -583,7 +583,8 @@ paths:
       summary: Get Poses
       description: |-
         The pose stream file: msgpack records back to back (the last one the summary), or JSON with
-        ``Accept: application/json``. While a job runs it holds the frames done so far.
+        ``Accept: application/json`` (or ``format=json``), or one person as BVH (``format=bvh``,
+        ``person=friend|tracked``). While a job runs it holds the frames done so far.
       operationId: get_poses_v1_jobs__job_id__poses_get
       parameters:
       - name: job_id
@@ -592,9 +593,33 @@ paths:
         schema:
           type: string
           title: Job Id
+      - name: format
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            pattern: ^(msgpack|json|bvh)$
+          - type: 'null'
+          description: 'msgpack (default), json, or bvh: one person''s motion as BVH (CMU joint names,
+            centimetres), the frames that have that person''s pose'
+          title: Format
+        description: 'msgpack (default), json, or bvh: one person''s motion as BVH (CMU joint names, centimetres),
+          the frames that have that person''s pose'
+      - name: person
+        in: query
+        required: false
+        schema:
+          type: string
+          pattern: ^(friend|tracked)$
+          description: 'with format=bvh: the generated friend or the tracked person'
+          default: friend
+          title: Person
+        description: 'with format=bvh: the generated friend or the tracked person'
       responses:
         '200':
-          description: 'the pose records (msgpack stream), or JSON {frames, summary} with Accept: application/json'
+          description: 'the pose records (msgpack stream), JSON {frames, summary} with Accept: application/json
+            or format=json, or one person as BVH text with format=bvh'
           content:
             application/json:
               schema:
@@ -609,6 +634,7 @@ paths:
                     - object
                     - 'null'
             application/x-msgpack: {}
+            text/plain: {}
         '401':
           description: missing or wrong API key
           content:

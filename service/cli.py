@@ -125,7 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pairs", type=_pairs, default=None, help="which pairs of a two-person text folder to use, e.g. 4")
     p.add_argument("--method", choices=("viterbi", "paper"), default="viterbi")
     p.add_argument("--lag", type=_non_negative_int, default=None, help="online fixed-lag generation with this lag in frames")
-    p.add_argument("--out", required=True, help="output .npz interaction file (A as given, B generated)")
+    p.add_argument("--out", required=True, help="output .npz interaction file (A as given, B generated), or a .bvh "
+                                                "file of the friend (one a take: NAME.bvh, or NAME_TAKE.bvh for several)")
+    p.add_argument("--bvh-person", action="store_true",
+                   help="with a .bvh --out, also write person A beside each friend as NAME.person.bvh")
 
     # --- vision -----------------------------------------------------------------------------
     p = _command(sub, "render-actor", "service.commands.render:render_actor", "render a person moving by a motion into a video with ground truth")

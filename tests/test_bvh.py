@@ -16,12 +16,15 @@ from pipeline.errors import InputError
 from pipeline.mocap.bvh import (
     CMU_SCALE,
     CMU_TO_CANONICAL,
+    WRITTEN_SCALE,
     forward_kinematics,
     load_bvh,
     load_bvh_pair,
     read_bvh,
     resample,
+    write_bvh,
 )
+from pipeline.mocap.synth import synthesize
 
 STEMS = ("18_01", "18_02", "20_05", "21_05", "20_07", "21_07")
 PAIRS = (("20_05", "21_05"), ("20_07", "21_07"))
@@ -259,3 +262,30 @@ def test_binary_garbage_is_not_a_bvh_file(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="cannot read"):
         read_bvh(tmp_path / "absent.bvh")
+
+
+# ---------------------------------------------------------------------- writing
+
+def test_written_bvh_reads_back_within_a_millimetre(tmp_path):
+    take = synthesize("pull", takes=1, seed=2, frames=60)[0]
+    for person in (take.a, take.b):  # rigid bones: read back exactly, to the printed precision
+        path = write_bvh(tmp_path / "p.bvh", person.positions, person.fps)
+        motion = load_bvh(path, fps=None, drop_reference=False, scale=WRITTEN_SCALE)
+        assert motion.joints == skeleton.JOINTS and motion.fps == 30.0
+        assert np.linalg.norm(motion.positions - person.positions, axis=-1).max() < 0.001
+    clip = read_bvh(path)
+    assert clip.hierarchy.names[0] == "Neck" and clip.values.shape == (60, 6 + 3 * 17)
+    # A bone that changes length is written at its mean length: the direction is kept.
+    stretched = take.b.positions.copy()
+    stretched[30:, skeleton.INDEX["right_wrist"]] += 0.02 * (stretched[30:, skeleton.INDEX["right_wrist"]]
+                                                            - stretched[30:, skeleton.INDEX["right_elbow"]])
+    motion = load_bvh(write_bvh(tmp_path / "s.bvh", stretched, 30.0), fps=None, drop_reference=False, scale=WRITTEN_SCALE)
+    error = np.linalg.norm(motion.positions - stretched, axis=-1)
+    assert error.max() > 0.001 and error.max() < 0.01
+
+
+def test_writing_bvh_refuses_other_bodies(tmp_path):
+    with pytest.raises(InputError, match="positions"):
+        write_bvh(tmp_path / "x.bvh", np.zeros((5, 8, 3)), 30.0)
+    with pytest.raises(InputError, match="fps"):
+        write_bvh(tmp_path / "x.bvh", np.zeros((5, 14, 3)), 0.0)

@@ -3,6 +3,8 @@ contact model learnt from synthesised pairs, and the friend's correction."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -18,7 +20,12 @@ from pipeline.evaluation.metrics import (
 )
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import ModelBundle, TrainingParameters, train_model
-from pipeline.models.contact import ContactModel, checked_cone_pairs, eased, site_distances
+from pipeline.models.contact import (
+    ContactModel,
+    checked_cone_pairs,
+    eased,
+    site_distances,
+)
 from pipeline.two_bone import two_bone_ik
 
 J = skeleton.JOINTS
@@ -210,7 +217,6 @@ def test_the_contact_model_is_saved_and_old_bundles_load_without_it(tmp_path, bu
     # A file from before contact: no contact arrays, no contact parameters.
     with np.load(path, allow_pickle=False) as f:
         arrays = {k: f[k] for k in f.files if not k.startswith("contact.")}
-    import json
     meta = json.loads(str(arrays["meta.json"]))
     meta.pop("contact")
     for name in ("contact", "phase_features", "contact_blend_s"):

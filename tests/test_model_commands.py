@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from cli_helpers import json_line
 
+from pipeline.mocap.bvh import WRITTEN_SCALE, load_bvh
 from pipeline.mocap.native import load_interactions, save_interactions
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import ModelBundle
@@ -171,3 +174,19 @@ def test_eval_generation_held_out_pair(shared_data, capsys):
     assert result["overall"]["takes"] == 8
     assert main(["eval", "generation", "--data", folder, "--train-pairs", "1,2,4", "--test-pairs", "4"]) == 2
     assert "also training pairs" in capsys.readouterr().err
+
+
+def test_generate_writes_the_friend_and_the_person_as_bvh(model_file, tmp_path, capsys):
+    take = tmp_path / "take.npz"
+    assert main(["data", "synth", "--action", "handshake", "--takes", "1", "--seed", "7", "--out", str(take)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "friend.bvh"
+    assert main(["generate", "--model", str(model_file), "--input", str(take), "--out", str(out), "--bvh-person"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["files"] == [str(out), str(tmp_path / "friend.person.bvh")]
+    generated = main(["generate", "--model", str(model_file), "--input", str(take), "--out", str(tmp_path / "f.npz")])
+    assert generated == 0
+    friend = load_interactions(tmp_path / "f.npz")[0].b.positions
+    read = load_bvh(out, fps=None, drop_reference=False, scale=WRITTEN_SCALE).positions
+    assert read.shape == friend.shape
+    assert load_bvh(tmp_path / "friend.person.bvh", fps=None, drop_reference=False, scale=WRITTEN_SCALE).frames == len(friend)

@@ -53,8 +53,8 @@ from dataclasses import asdict
 
 import numpy as np
 
-from ..errors import InputError
 from .. import body_frame, cones
+from ..errors import InputError
 from ..models.bundle import ModelBundle, TrainingParameters, train_model
 from ..models.contact import checked_cone_pairs, contact_flags, site_distances
 from ..models.pca import PCA

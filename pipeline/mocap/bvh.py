@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .. import skeleton
 from ..errors import InputError
@@ -421,3 +422,147 @@ def load_bvh_pair(
     meta = {"files": [str(path_a), str(path_b)], "format": "bvh", "scale_m_per_unit": scale,
             "reference_frame_dropped": drop_reference}
     return Interaction(a, b, label, name=name, meta=meta)
+
+
+# ---------------------------------------------------------------------- writing
+
+#: The hierarchy :func:`bvh_text` writes, as ``(name, parent, canonical vertex at its end)``:
+#: CMU's joint names, so that :func:`load_bvh` (and Blender's importer) read it like a CMU file.
+#: Every bone has a joint of its own whose rotation turns it; the neck's five bones start at
+#: zero-offset joints (``Head``, ``LeftShoulder``, ...), so the trunk need not be rigid.
+_WRITTEN: tuple[tuple[str, str | None, str], ...] = (
+    ("Neck", None, "neck"),
+    ("Head", "Neck", "head"),
+    ("LeftShoulder", "Neck", "left_shoulder"),
+    ("LeftArm", "LeftShoulder", "left_elbow"),
+    ("LeftForeArm", "LeftArm", "left_wrist"),
+    ("LeftHand", "LeftForeArm", ""),
+    ("RightShoulder", "Neck", "right_shoulder"),
+    ("RightArm", "RightShoulder", "right_elbow"),
+    ("RightForeArm", "RightArm", "right_wrist"),
+    ("RightHand", "RightForeArm", ""),
+    ("LeftHipJoint", "Neck", "left_hip"),
+    ("LeftUpLeg", "LeftHipJoint", "left_knee"),
+    ("LeftLeg", "LeftUpLeg", "left_ankle"),
+    ("LeftFoot", "LeftLeg", ""),
+    ("RightHipJoint", "Neck", "right_hip"),
+    ("RightUpLeg", "RightHipJoint", "right_knee"),
+    ("RightLeg", "RightUpLeg", "right_ankle"),
+    ("RightFoot", "RightLeg", ""),
+)
+#: Metres per unit of the files :func:`bvh_text` writes (centimetres).
+WRITTEN_SCALE = 0.01
+
+
+def _start_vertex(name: str) -> str:
+    """The canonical vertex a written joint sits at."""
+    parent = next(p for n, p, _ in _WRITTEN if n == name)
+    return "neck" if parent is None else next(end for n, _, end in _WRITTEN if n == parent)
+
+
+def _turning(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """Shortest rotations taking unit ``rest`` ``(3,)`` onto unit ``current`` ``(F, 3)`` → ``(F, 3, 3)``."""
+    axis = np.cross(rest, current)
+    sin = np.linalg.norm(axis, axis=-1)
+    cos = np.sum(rest * current, axis=-1)
+    # Opposite directions: any axis perpendicular to rest.
+    other = np.cross(rest, [1.0, 0.0, 0.0] if abs(rest[0]) < 0.9 else [0.0, 1.0, 0.0])
+    axis = np.where((sin < 1e-9)[:, None], other / np.linalg.norm(other), axis / np.maximum(sin, 1e-12)[:, None])
+    return Rotation.from_rotvec(axis * np.arctan2(sin, cos)[:, None]).as_matrix()
+
+
+def bvh_text(positions: np.ndarray, fps: float) -> str:
+    """One person's motion as BVH text.
+
+    positions : ``(F, 14, 3)`` world poses of the canonical body (:data:`pipeline.skeleton.JOINTS`),
+        metres, y up; fps : frames per second.
+
+    The hierarchy (:data:`_WRITTEN`, CMU names) has fixed offsets — each bone's mean length over
+    the motion along its direction in :func:`pipeline.skeleton.rest_pose` — and per frame the
+    root's position and every joint's rotation (``Zrotation Yrotation Xrotation``, degrees), the
+    shortest turn of each bone from its rest direction onto the frame's. Lengths in centimetres.
+    Bones whose length varies over the motion are written at their mean length, so such a
+    motion reads back within its length variation; a motion with rigid bones reads back exactly
+    (to the printed precision): ``load_bvh(path, fps=None, drop_reference=False, scale=0.01)``.
+    """
+    x = np.asarray(positions, float)
+    if x.ndim != 3 or x.shape[1:] != (skeleton.N_JOINTS, 3) or len(x) == 0:
+        raise InputError("positions", f"expected (F, {skeleton.N_JOINTS}, 3) poses of the canonical body, got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise InputError("positions", "expected finite positions")
+    if not fps > 0:
+        raise InputError("fps", f"expected a positive frame rate, got {fps!r}")
+    I = skeleton.INDEX
+    rest = skeleton.rest_pose(1.75)
+    x = x / WRITTEN_SCALE
+    offsets, rest_dirs = {}, {}
+    globals_ = {"Neck": np.broadcast_to(np.eye(3), (len(x), 3, 3))}
+    for name, parent, end in _WRITTEN:
+        if parent is None:  # the root: placed by its position channels, never turned
+            continue
+        start = _start_vertex(name)
+        if end:
+            bone = x[:, I[end]] - x[:, I[start]]
+            direction = rest[I[end]] - rest[I[start]]
+            rest_dirs[name] = direction / np.linalg.norm(direction)
+            length = np.linalg.norm(bone, axis=-1)
+            current = bone / np.maximum(length, 1e-12)[:, None]
+            globals_[name] = _turning(rest_dirs[name], current)
+            offsets[name] = (float(length.mean()) * rest_dirs[name])
+        else:  # a limb's last joint: no bone of its own, turned with the bone before it
+            globals_[name] = globals_[parent]
+    lines = ["HIERARCHY"]
+    columns = [x[:, I["neck"]]]
+    depth = 0
+
+    def child_offset(name):
+        """OFFSET of joint ``name``: its parent's bone (zero for a joint at its parent's start)."""
+        parent = next(p for n, p, _ in _WRITTEN if n == name)
+        if parent is None or _start_vertex(name) == _start_vertex(parent):
+            return np.zeros(3)
+        return offsets[parent]
+
+    def write(name):
+        nonlocal depth
+        pad = "  " * depth
+        parent = next(p for n, p, _ in _WRITTEN if n == name)
+        lines.append(f"{pad}{'ROOT' if parent is None else 'JOINT'} {name}")
+        lines.append(f"{pad}{{")
+        offset = child_offset(name)
+        lines.append(f"{pad}  OFFSET {offset[0]:.6f} {offset[1]:.6f} {offset[2]:.6f}")
+        if parent is None:
+            lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation")
+            local = np.broadcast_to(np.eye(3), (len(x), 3, 3))
+        else:
+            lines.append(f"{pad}  CHANNELS 3 Zrotation Yrotation Xrotation")
+            local = np.einsum("fji,fjk->fik", globals_[parent], globals_[name])
+        columns.append(Rotation.from_matrix(local).as_euler("ZYX", degrees=True))
+        children = [n for n, p, _ in _WRITTEN if p == name]
+        depth += 1
+        for child in children:
+            write(child)
+        if not children:
+            # The Head's End Site is the crown (as in CMU files); a hand's or foot's continues
+            # its limb's last bone by a tenth.
+            tip = offsets[name] if name in offsets else 0.1 * offsets[parent]
+            lines.append(f"{pad}  End Site")
+            lines.append(f"{pad}  {{")
+            lines.append(f"{pad}    OFFSET {tip[0]:.6f} {tip[1]:.6f} {tip[2]:.6f}")
+            lines.append(f"{pad}  }}")
+        depth -= 1
+        lines.append(f"{pad}}}")
+
+    write("Neck")
+    table = np.hstack(columns)
+    lines += ["MOTION", f"Frames: {len(x)}", f"Frame Time: {1.0 / fps:.8f}"]
+    lines += [" ".join(f"{v:.6f}" for v in row) for row in table]
+    return "\n".join(lines) + "\n"
+
+
+def write_bvh(path: str | Path, positions: np.ndarray, fps: float) -> Path:
+    """Write :func:`bvh_text` of ``positions`` to ``path``; returns the path."""
+    path = Path(path)
+    if not path.parent.exists():
+        raise InputError(path, f"folder {path.parent} does not exist")
+    path.write_text(bvh_text(positions, fps))
+    return path

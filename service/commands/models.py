@@ -14,10 +14,18 @@ import json
 import time
 from pathlib import Path
 
+from pipeline import skeleton
 from pipeline.errors import InputError
 from pipeline.evaluation.generation import cross_validate, evaluate_generation
+from pipeline.mocap.bvh import write_bvh
 from pipeline.mocap.native import save_interactions
-from pipeline.mocap.sources import SYNTH_PREFIX, SYNTH_TAKES, TEST_SEED_OFFSET, load_clips, load_interactions_from
+from pipeline.mocap.sources import (
+    SYNTH_PREFIX,
+    SYNTH_TAKES,
+    TEST_SEED_OFFSET,
+    load_clips,
+    load_interactions_from,
+)
 from pipeline.mocap.synth import ACTIONS, synthesize
 from pipeline.models.bundle import ModelBundle, train_model
 from pipeline.motion import Interaction, Motion
@@ -99,10 +107,31 @@ def generate(args) -> int:
                 "input": " ".join(args.input)}
         out.append(Interaction(a, Motion(b, bundle.joints, bundle.fps, f"{name}/friend"), bundle.action,
                                name=name, meta=meta))
-    save_interactions(args.out, out)
+    if Path(args.out).suffix.lower() == ".bvh":
+        written = _write_bvh(Path(args.out), out, args.bvh_person)
+    else:
+        if args.bvh_person:
+            raise InputError("--bvh-person", "writes BVH files: give a .bvh --out")
+        save_interactions(args.out, out)
+        written = [str(args.out)]
     print(json.dumps({"action": bundle.action, "takes": len(out), "frames": sum(t.frames for t in out),
-                      "method": args.method, "lag": args.lag, "out": str(args.out)}))
+                      "method": args.method, "lag": args.lag, "out": str(args.out), "files": written}))
     return 0
+
+
+def _write_bvh(path: Path, takes: list[Interaction], person: bool) -> list[str]:
+    """The friend of each take as BVH (``path``, or ``STEM_K.bvh`` for take K of several), and with
+    ``person`` A beside it (``STEM.person.bvh``)."""
+    if takes[0].joints != skeleton.JOINTS:
+        raise InputError("--out", f"BVH is written for the canonical {skeleton.N_JOINTS}-vertex body; this model's "
+                                  f"joints are {list(takes[0].joints)}: write .npz")
+    written = []
+    for k, take in enumerate(takes):
+        stem = path.with_suffix("") if len(takes) == 1 else path.with_name(f"{path.stem}_{k}")
+        written.append(str(write_bvh(stem.with_suffix(".bvh"), take.b.positions, take.fps)))
+        if person:
+            written.append(str(write_bvh(stem.with_name(stem.name + ".person.bvh"), take.a.positions, take.fps)))
+    return written
 
 
 def _takes_of_the_models_action(clips: list, action: str, source: str) -> list:

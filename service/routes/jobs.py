@@ -9,9 +9,11 @@ import shutil
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 from fastapi.responses import FileResponse, JSONResponse, Response
 
+from pipeline.mocap.bvh import bvh_text
 from pipeline.skeleton import N_JOINTS
 from pipeline.stream.posestream import read_pose_stream
 
@@ -119,17 +121,35 @@ async def get_video(job_id: str, store: StoreDep, jobs: JobsDep,
             responses={**ERRORS, **NOT_FOUND,
                        200: {"content": {"application/x-msgpack": {}, "application/json": {"schema": {
                            "type": "object", "properties": {"frames": {"type": "array", "items": {"type": "object"}},
-                                                            "summary": {"type": ["object", "null"]}}}}},
-                             "description": "the pose records (msgpack stream), or JSON {frames, summary} with Accept: application/json"},
+                                                            "summary": {"type": ["object", "null"]}}}},
+                                   "text/plain": {}},
+                             "description": "the pose records (msgpack stream), JSON {frames, summary} with Accept: application/json or format=json, or one person as BVH text with format=bvh"},
                        409: {"model": ErrorResponse, "description": "the job has no poses yet"}})
-async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDep):
+async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDep,
+                    format: Annotated[str | None, Query(pattern="^(msgpack|json|bvh)$", description=(
+                        "msgpack (default), json, or bvh: one person's motion as BVH (CMU joint names, "
+                        "centimetres), the frames that have that person's pose"))] = None,
+                    person: Annotated[str, Query(pattern="^(friend|tracked)$", description=(
+                        "with format=bvh: the generated friend or the tracked person"))] = "friend"):
     """The pose stream file: msgpack records back to back (the last one the summary), or JSON with
-    ``Accept: application/json``. While a job runs it holds the frames done so far."""
+    ``Accept: application/json`` (or ``format=json``), or one person as BVH (``format=bvh``,
+    ``person=friend|tracked``). While a job runs it holds the frames done so far."""
     job = await row_or_404(store.job, job_id, "job", "job_id")
     path = jobs.job_dir(job_id) / "poses.msgpack"
     if not path.exists():
         raise ApiError(409, "not_ready", f"job '{job_id}' is {job.state} and has no poses yet", "job_id")
-    if "application/json" in request.headers.get("accept", ""):
+    if format == "bvh":
+        frames, _ = await asyncio.to_thread(read_pose_stream, path)
+        key = "b_pose" if person == "friend" else "a_pose"
+        kept = [f for f in frames if f.get(key) is not None]
+        if len(kept) == 0:
+            raise ApiError(409, "not_ready", f"job '{job_id}' has no frame with the {person}'s pose", "job_id")
+        times = np.array([f["timestamp"] for f in kept], float)
+        step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+        text = bvh_text(np.array([f[key] for f in kept], float), 1.0 / step if step > 0 else 30.0)
+        return Response(text, media_type="text/plain",
+                        headers={"Content-Disposition": f'attachment; filename="{person}-{job_id}.bvh"'})
+    if format == "json" or (format is None and "application/json" in request.headers.get("accept", "")):
         frames, summary = await asyncio.to_thread(read_pose_stream, path)
         return JSONResponse({"frames": frames, "summary": summary})
     return Response(await asyncio.to_thread(path.read_bytes), media_type="application/x-msgpack")

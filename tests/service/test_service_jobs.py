@@ -7,8 +7,12 @@ import time
 
 import httpx
 import msgpack
+import numpy as np
 import pytest
 from service_helpers import collect_stream, frames_of, upload, wait_job, wait_until
+
+from pipeline import skeleton
+from pipeline.mocap.bvh import WRITTEN_SCALE, load_bvh
 
 pytestmark = pytest.mark.slow
 
@@ -17,7 +21,7 @@ def _stream_url(server, job: dict, start: int | None = None) -> str:
     return server.ws + job["stream_url"] + ("" if start is None else f"?from={start}")
 
 
-def test_upload_stream_download(server, client, media):
+def test_upload_stream_download(server, client, media, tmp_path):
     created = upload(client, media.clip)
     assert created.status_code == 201, created.text
     job = created.json()
@@ -63,6 +67,21 @@ def test_upload_stream_download(server, client, media):
     assert as_json.headers["content-type"] == "application/json"
     body = as_json.json()
     assert body["frames"] == stored[:-1] and body["summary"]["frames"] == media.clip_frames
+    # one person as BVH: the project's reader gives back the streamed poses' root and every bone's
+    # direction (their lengths fixed at the means: a streamed friend stitched from partners of
+    # several statures changes bone lengths at its seams, which fixed BVH offsets cannot)
+    for person, key in (("friend", "b_pose"), ("tracked", "a_pose")):
+        bvh = client.get(f"/v1/jobs/{job['id']}/poses", params={"format": "bvh", "person": person})
+        assert bvh.status_code == 200 and bvh.text.startswith("HIERARCHY")
+        path = tmp_path / f"{person}.bvh"
+        path.write_text(bvh.text)
+        poses = np.array([r[key] for r in stored[:-1] if r[key] is not None])
+        read = load_bvh(path, fps=None, drop_reference=False, scale=WRITTEN_SCALE).positions
+        assert read.shape == poses.shape and np.abs(read[:, 1] - poses[:, 1]).max() < 0.001  # the neck, the root
+        for parent, child in skeleton.edges_for(skeleton.JOINTS):
+            bone, bone_read = poses[:, child] - poses[:, parent], read[:, child] - read[:, parent]
+            cos = np.sum(bone * bone_read, -1) / (np.linalg.norm(bone, axis=-1) * np.linalg.norm(bone_read, axis=-1))
+            assert cos.min() > np.cos(0.01)
     # the stream carried exactly the pipeline's records (plus the times each was produced and sent)
     assert [{k: v for k, v in r.items() if k not in ("sent_at", "published_at")} for r in records] == stored[:-1]
     assert all(r.get("published_at", r["sent_at"]) <= r["sent_at"] for r in records)
