@@ -50,7 +50,8 @@ paths:
       tags:
       - health
       summary: Readyz
-      description: 'Readiness: 200 once every built-in model is trained and jobs can run, 503 before.'
+      description: 'Readiness: 200 once every built-in model is trained and jobs can run, 503 before (and
+        while Redis cannot be reached).'
       operationId: readyz_readyz_get
       responses:
         '200':
@@ -66,7 +67,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorResponse'
         '503':
-          description: built-in models are still being built (or failed)
+          description: built-in models are still being built (or failed), or Redis cannot be reached
           content:
             application/json:
               schema:
@@ -78,7 +79,9 @@ paths:
       tags:
       - health
       summary: Metrics
-      description: 'Prometheus text: jobs by state, frames processed, stage frames per second, live mode.'
+      description: |-
+        Prometheus text: jobs by state, frames processed, stage frames per second, live mode; with
+        Redis also the queue (length, pending entries, consumer lag), active workers and whether Redis answers.
       operationId: metrics_metrics_get
       responses:
         '200':
@@ -879,6 +882,18 @@ components:
           - type: 'null'
           title: Input Name
           description: the client's file name (shown only, never used as a path)
+        worker:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Worker
+          description: 'the worker that runs or ran it (''local'': the server''s own pool)'
+        attempts:
+          type: integer
+          minimum: 0.0
+          title: Attempts
+          description: 'how many times a worker started it (more than 1: a worker died mid-job)'
+          default: 0
         status_url:
           type: string
           title: Status Url
@@ -1040,6 +1055,20 @@ components:
         running_jobs:
           type: integer
           title: Running Jobs
+        backend:
+          type: string
+          enum:
+          - sqlite
+          - redis
+          title: Backend
+          description: where jobs and their state live
+          default: sqlite
+        problem:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Problem
+          description: why the server is not ready, where it is not
       type: object
       required:
       - ready

@@ -2,12 +2,15 @@
 
 :func:`create_app` builds the app for a :class:`Settings` from the routers of :mod:`service.routes`
 (one per area); the lifespan opens the store, starts the model registry (built-in models) and the
-job workers, and stops them again. :func:`write_openapi` writes the served OpenAPI document
+job workers, and stops them again. The backend is chosen there, once: SQLite and in-process
+workers (the default), or Redis with ``settings.redis_url`` (:func:`open_backend`); the routes
+only see the :class:`service.store.StateStore` and :class:`service.jobs.JobQueue` protocols. :func:`write_openapi` writes the served OpenAPI document
 (``openapi.yaml``, ``make openapi``).
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 from contextlib import asynccontextmanager
@@ -18,12 +21,14 @@ from fastapi import FastAPI
 from . import __version__
 from .auth import ApiKeyAuth, document_security
 from .errors import install_error_handlers
-from .jobs import JobManager
+from .jobs import JobManager, JobQueue
 from .live import LiveStats
+from .redis_jobs import OUTAGE_S, RedisJobQueue, retrying
+from .redis_store import RedisStore
 from .registry import ModelRegistry
 from .routes import health, jobs, live, models, samples, streams
 from .settings import Settings
-from .store import Store
+from .store import StateStore, Store
 from .uploads import FORM_OVERHEAD_BYTES, BodyLimit
 from .web import mount_web
 
@@ -58,26 +63,41 @@ video, and the tracked person's and the friend's 3D poses as a stream while the 
 """
 
 
+async def open_backend(settings: Settings) -> tuple[StateStore, ModelRegistry, JobQueue]:
+    """The state store, model registry and job queue for ``settings``: SQLite and in-process
+    workers, or (``settings.redis_url``) Redis shared with other replicas and workers."""
+    if settings.redis_url:
+        store = RedisStore(settings.redis_url)
+        await asyncio.to_thread(retrying, store.ping, f"connecting to {settings.redis_url}", OUTAGE_S)
+        registry = ModelRegistry(settings, store)
+        return store, registry, RedisJobQueue(settings, store, registry)
+    for leftover in settings.uploads_dir.iterdir():  # motion uploads a stopped server never trained on
+        leftover.unlink(missing_ok=True)
+    store = Store(settings.database)
+    registry = ModelRegistry(settings, store)
+    return store, registry, JobManager(settings, store, registry)
+
+
 @asynccontextmanager
 async def lifespan(app: FastAPI):
     """Open the store, start the model registry and the job workers; stop them again on the way out."""
     settings: Settings = app.state.settings
     for folder in (settings.data_dir, settings.uploads_dir):
         folder.mkdir(parents=True, exist_ok=True)
-    for leftover in settings.uploads_dir.iterdir():  # motion uploads a stopped server never trained on
-        leftover.unlink(missing_ok=True)
-    store = Store(settings.database)
-    registry = ModelRegistry(settings, store)
-    job_manager = JobManager(settings, store, registry)
-    app.state.store, app.state.registry, app.state.jobs = store, registry, job_manager
+    store, registry, job_queue = await open_backend(settings)
+    app.state.store, app.state.registry, app.state.jobs = store, registry, job_queue
     await registry.start()
-    await job_manager.start()
-    log.info("serving from %s (concurrency %d, auth %s)", settings.data_dir, settings.concurrency,
-             "on" if settings.api_key else "off")
+    await job_queue.start()
+    if settings.redis_url:
+        log.info("serving from %s on %s (jobs run here: %s, auth %s)", settings.data_dir, settings.redis_url,
+                 job_queue.worker.concurrency if job_queue.worker else 0, "on" if settings.api_key else "off")
+    else:
+        log.info("serving from %s (concurrency %d, auth %s)", settings.data_dir, settings.concurrency,
+                 "on" if settings.api_key else "off")
     try:
         yield
     finally:
-        await job_manager.stop()
+        await job_queue.stop()
         await registry.stop()
 
 

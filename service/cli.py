@@ -214,6 +214,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data-dir", default=None, help="where the database, models and job files live (default: $VFRIEND_DATA_DIR or ./vfriend-data)")
     p.add_argument("--concurrency", type=_positive_int, default=None, help="jobs run at once (default: $VFRIEND_CONCURRENCY or 1)")
     p.add_argument("--samples", action="append", default=[], metavar="DIR", help="a folder of sample videos the web page offers (repeatable)")
+    p.add_argument("--redis", default=None, metavar="URL",
+                   help="run distributed: job state, queue and pose streams in this Redis, shared with other "
+                        "replicas and workers (default: $VFRIEND_REDIS_URL, else SQLite and in-process workers)")
+    p.add_argument("--workers", type=_non_negative_int, default=None,
+                   help="with --redis: jobs this process runs at once (0: serve the API only; default: --concurrency)")
+    p = _command(sub, "worker", "service.commands.serve:worker", "run jobs from a Redis queue (no HTTP)")
+    p.add_argument("--redis", default=None, metavar="URL", help="the Redis the API replicas use (default: $VFRIEND_REDIS_URL)")
+    p.add_argument("--data-dir", default=None, help="the data dir the API replicas share (default: $VFRIEND_DATA_DIR or ./vfriend-data)")
+    p.add_argument("--name", default=None, help="this worker's consumer name (default: host-pid); a worker restarted "
+                                                "under the same name first finishes the jobs it had taken")
+    p.add_argument("--concurrency", type=_positive_int, default=None, help="jobs run at once (default: $VFRIEND_CONCURRENCY or 1)")
     return parser
 
 

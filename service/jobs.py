@@ -1,4 +1,7 @@
-"""Job lifecycle: a bounded pool of workers runs queued jobs through the streaming pipeline.
+"""Job lifecycle: the :class:`JobQueue` protocol the routes use, and its embedded default,
+:class:`JobManager`: a bounded pool of in-process workers runs queued jobs through the streaming
+pipeline. (The distributed one, on Redis Streams, is :mod:`service.redis_jobs`; both run a job
+with :func:`run_job` and word its failure with :func:`failure_message`.)
 
 States: ``queued`` → ``running`` → ``done`` | ``failed`` | ``cancelled``. A job's files live in
 ``<data_dir>/jobs/<id>/`` (``input.*``, then ``friend.mp4``, ``friend.webm``, ``poses.msgpack``,
@@ -27,7 +30,9 @@ import shutil
 import threading
 import time
 from collections.abc import AsyncIterator, Callable, Coroutine
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 from pipeline.errors import InputError
 from pipeline.stream.graph import StageError
@@ -36,7 +41,7 @@ from pipeline.stream.stages import PipelineOptions, run_pipeline
 
 from .registry import ModelNotReady, ModelRegistry, UnknownModel
 from .settings import Settings
-from .store import FINAL_JOB_STATES, JobRow, Store
+from .store import FINAL_JOB_STATES, JobRow, StateStore
 
 log = logging.getLogger("vfriend.jobs")
 
@@ -49,6 +54,90 @@ PROGRESS_INTERVAL_S = 0.5
 
 class QueueFull(RuntimeError):
     """Too many jobs are waiting."""
+
+
+@dataclass
+class QueueFigures:
+    """What ``/readyz`` and ``/metrics`` report of the jobs.
+
+    queued, running : jobs waiting and running (on this server, or on every worker when distributed).
+    frames_processed : video frames finished by jobs (since this server started; distributed: by every worker).
+    stage_fps : ``{stage: frames per second}`` as last reported by a job.
+    reachable, problem : False and why when the job backend (Redis) cannot be reached.
+    gauges : further Prometheus gauges of the backend, ``{name: (help, value)}``.
+    """
+
+    queued: int = 0
+    running: int = 0
+    frames_processed: int = 0
+    stage_fps: dict[str, float] = field(default_factory=dict)
+    reachable: bool = True
+    problem: str | None = None
+    gauges: dict[str, tuple[str, float]] = field(default_factory=dict)
+
+
+class JobQueue(Protocol):
+    """What the routes need of the jobs, whatever runs them (:class:`JobManager` in process,
+    :class:`service.redis_jobs.RedisJobQueue` on Redis Streams)."""
+
+    def job_dir(self, job_id: str) -> Path: ...
+    async def start(self) -> None: ...
+    async def stop(self) -> None: ...
+    async def submit(self, job_id: str) -> None:
+        """Queue a job whose row is ``queued`` and whose input is in its folder; :class:`QueueFull` if too many wait."""
+    async def delete(self, job_id: str) -> bool:
+        """Cancel an unfinished job (True; it stays ``cancelled``) or remove a finished one (False)."""
+    def records(self, job_id: str, start: int = 0) -> AsyncIterator[dict]:
+        """Every pose record of a job from position ``start`` (live while it runs), then one summary."""
+    async def figures(self) -> QueueFigures: ...
+
+
+async def run_job(settings: Settings, registry: ModelRegistry, job: JobRow, stream,
+                  progress: Callable[[int, dict], None]) -> dict:
+    """Run one job's pipeline (on its own event loop in its own thread) with its records to
+    ``stream``; returns the run's summary. Raises what the run raised."""
+    directory = settings.jobs_dir / job.id
+    bundle = await asyncio.to_thread(registry.load, job.model_id)
+    options = PipelineOptions(**job.options, process_width=settings.process_width)
+    inputs = sorted(directory.glob("input.*"))
+    if not inputs:
+        raise InputError("video", "the uploaded video is missing from the job's folder")
+    return await run_on_own_loop(
+        lambda: run_pipeline(inputs[0], bundle, directory, options, stream=stream, progress=progress),
+        name=f"vf-job-{job.id[:8]}",
+    )
+
+
+def failure_message(exc: Exception, job_id: str, settings: Settings) -> str:
+    """The error of a failed job for its client: the problem for bad input, else "internal error: …"
+    (logged with its traceback), without the service's own paths: ``input.mp4``, not
+    ``/data/jobs/<id>/input.mp4``; ``models/<id>.npz``, not ``/data/models/<id>.npz``."""
+    if isinstance(exc, (InputError, StageError, UnknownModel, ModelNotReady)):
+        message = str(exc)
+    else:
+        log.error("job %s failed", job_id, exc_info=exc)
+        message = f"internal error: {type(exc).__name__}: {exc}"
+    directory = settings.jobs_dir / job_id
+    for prefix in (directory.resolve(), directory, settings.data_dir.resolve(), settings.data_dir):
+        message = message.replace(f"{prefix}/", "")
+    return message
+
+
+async def stored_records(job: JobRow, path: Path, start: int) -> AsyncIterator[dict]:
+    """A finished job's records from its pose stream file from position ``start``, then its summary."""
+    frames, summary = [], None
+    if path.exists():
+        try:
+            frames, summary = await asyncio.to_thread(read_pose_stream, path)
+        except InputError:
+            frames, summary = [], None
+    for record in frames[start:]:
+        yield record
+    if summary is None or job.state != "done":
+        summary = {"type": "summary", "state": job.state, "error": job.error}
+    else:
+        summary = {**summary, "type": "summary", "state": "done"}
+    yield summary
 
 
 async def run_on_own_loop(make_coroutine: Callable[[], Coroutine], name: str):
@@ -127,7 +216,7 @@ class JobManager:
     stage_fps : ``{stage: frames per second}`` of the job that reported last.
     """
 
-    def __init__(self, settings: Settings, store: Store, registry: ModelRegistry):
+    def __init__(self, settings: Settings, store: StateStore, registry: ModelRegistry):
         self.settings, self.store, self.registry = settings, store, registry
         self._queue: asyncio.Queue[str] = asyncio.Queue()
         self._workers: list[asyncio.Task] = []
@@ -180,19 +269,16 @@ class JobManager:
         self._workers = []
         await asyncio.to_thread(self._recover)
 
-    def submit(self, job_id: str) -> None:
+    async def submit(self, job_id: str) -> None:
         """Queue a job (its row is ``queued`` and its input is in its folder)."""
         if self._queue.qsize() >= self.settings.max_queued:
             raise QueueFull(f"{self.settings.max_queued} jobs are already waiting; try again later")
         self._queue.put_nowait(job_id)
 
-    @property
-    def queued(self) -> int:
-        return self._queue.qsize()
-
-    @property
-    def running(self) -> int:
-        return len(self._running)
+    async def figures(self) -> QueueFigures:
+        with self._lock:
+            return QueueFigures(queued=self._queue.qsize(), running=len(self._running),
+                                frames_processed=self.frames_processed, stage_fps=dict(self.stage_fps))
 
     async def cancel(self, job_id: str) -> bool:
         """Cancel a queued or running job and wait until it has stopped; True if it was unfinished."""
@@ -220,7 +306,9 @@ class JobManager:
     async def _work(self) -> None:
         while True:
             job_id = await self._queue.get()
-            if not self.store.set_job_state(job_id, "running", only_from=("queued",)):
+            job = self.store.job(job_id)
+            if job is None or not self.store.set_job_state(job_id, "running", only_from=("queued",),
+                                                           worker="local", attempts=job.attempts + 1):
                 continue  # cancelled or deleted while it waited
             task = asyncio.create_task(self._run(job_id), name=f"job-{job_id}")
             self._running[job_id] = task
@@ -247,20 +335,10 @@ class JobManager:
 
     async def _run(self, job_id: str) -> None:
         job = self.store.job(job_id)
-        directory = self.job_dir(job_id)
         stream = TimedPoseStream(loop=asyncio.get_running_loop())
         self._streams[job_id] = stream
         try:
-            bundle = await asyncio.to_thread(self.registry.load, job.model_id)
-            options = PipelineOptions(**job.options, process_width=self.settings.process_width)
-            inputs = sorted(directory.glob("input.*"))
-            if not inputs:
-                raise InputError("video", "the uploaded video is missing from the job's folder")
-            progress = self._progress(job_id)
-            summary = await run_on_own_loop(
-                lambda: run_pipeline(inputs[0], bundle, directory, options, stream=stream, progress=progress),
-                name=f"vf-job-{job_id[:8]}",
-            )
+            summary = await run_job(self.settings, self.registry, job, stream, self._progress(job_id))
         except asyncio.CancelledError:
             if self._stopping:  # left "running": the next start marks it interrupted and tidies its files
                 stream.close({"state": "interrupted", "error": "the server is stopping"})
@@ -268,13 +346,8 @@ class JobManager:
                 stream.close({"state": "cancelled", "error": "cancelled by the client"})
                 self.store.set_job_state(job_id, "cancelled", only_from=("running",), error="cancelled by the client")
             raise
-        except (InputError, StageError, UnknownModel, ModelNotReady) as exc:
-            message = self._client_message(str(exc), directory)
-            stream.close({"state": "failed", "error": message})
-            self.store.set_job_state(job_id, "failed", only_from=("running",), error=message)
         except Exception as exc:  # noqa: BLE001 - one job's failure must not take down the server
-            log.exception("job %s failed", job_id)
-            message = self._client_message(f"internal error: {type(exc).__name__}: {exc}", directory)
+            message = failure_message(exc, job_id, self.settings)
             stream.close({"state": "failed", "error": message})
             self.store.set_job_state(job_id, "failed", only_from=("running",), error=message)
         else:
@@ -283,13 +356,6 @@ class JobManager:
             stream.close({"state": "done", **summary})
         finally:
             self._streams.pop(job_id, None)
-
-    def _client_message(self, message: str, directory: Path) -> str:
-        """An error message without the service's own paths: ``input.mp4``, not ``/data/jobs/<id>/input.mp4``;
-        ``models/<id>.npz``, not ``/data/models/<id>.npz``."""
-        for prefix in (directory.resolve(), directory, self.settings.data_dir.resolve(), self.settings.data_dir):
-            message = message.replace(f"{prefix}/", "")
-        return message
 
     # --- streaming ----------------------------------------------------------------------------
     async def records(self, job_id: str, start: int = 0, poll_s: float = 0.2) -> AsyncIterator[dict]:
@@ -309,23 +375,7 @@ class JobManager:
                     yield record
                 return
             if job.state in FINAL_JOB_STATES:
-                async for record in self._stored_records(job, start):
+                async for record in stored_records(job, self.job_dir(job_id) / "poses.msgpack", start):
                     yield record
                 return
             await asyncio.sleep(poll_s)  # queued (or between the worker taking it and the stream opening)
-
-    async def _stored_records(self, job: JobRow, start: int) -> AsyncIterator[dict]:
-        path = self.job_dir(job.id) / "poses.msgpack"
-        frames, summary = [], None
-        if path.exists():
-            try:
-                frames, summary = await asyncio.to_thread(read_pose_stream, path)
-            except InputError:
-                frames, summary = [], None
-        for record in frames[start:]:
-            yield record
-        if summary is None or job.state != "done":
-            summary = {"type": "summary", "state": job.state, "error": job.error}
-        else:
-            summary = {**summary, "type": "summary", "state": "done"}
-        yield summary

@@ -15,6 +15,11 @@ until all are ready.
 Built-ins are trained as ``vfriend train`` trains: four synthesised takes (seed 0), the HMM
 state count chosen by BIC among 20, 25, …, 40 (about 2–3 s a model on 2 cores);
 ``VFRIEND_BUILTIN_STATES`` fixes it instead.
+
+With shared state (Redis: several API replicas, one shared data dir) a built-in that must be
+built is built by the one replica that takes its build lock (:meth:`StateStore.try_lock`); the
+others see its row ``training`` until it is ``ready``. Nothing is tidied at start then (another
+replica may be writing a model file at that moment).
 """
 
 from __future__ import annotations
@@ -34,12 +39,16 @@ from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import VERSION, ModelBundle, train_model
 
 from .settings import Settings
-from .store import ModelRow, Store, new_id
+from .store import ModelRow, StateStore, new_id
 
 log = logging.getLogger("vfriend.models")
 
 BUILTIN_SEED = 0
 BUILTIN_TAKES = 4
+
+#: With shared state: how long a replica holds the lock on building a built-in model, seconds
+#: (a replica that dies while training leaves the model ``training`` until a start after that).
+BUILD_LOCK_S = 600.0
 
 
 @dataclass
@@ -113,7 +122,7 @@ class ModelRegistry:
     cache_size : loaded bundles kept in memory, least recently used dropped first.
     """
 
-    def __init__(self, settings: Settings, store: Store, cache_size: int = 8):
+    def __init__(self, settings: Settings, store: StateStore, cache_size: int = 8):
         self.settings, self.store = settings, store
         self._cache: OrderedDict[str, object] = OrderedDict()
         self._cache_lock = threading.Lock()
@@ -137,8 +146,9 @@ class ModelRegistry:
     async def start(self) -> None:
         """Tidy what a previous process left, reuse cached built-ins, queue the missing ones."""
         self.settings.models_dir.mkdir(parents=True, exist_ok=True)
-        self.store.mark_training_failed()
-        self._remove_orphan_files()
+        if not self.store.shared:
+            self.store.mark_training_failed()
+            self._remove_orphan_files()
         self._worker = asyncio.create_task(self._train_worker(), name="model-trainer")
         for action in self.settings.builtin_models:
             model_id, recipe = builtin_id(action), self.builtin_recipe(action)
@@ -150,6 +160,8 @@ class ModelRegistry:
                 if row is None or row.state != "ready":
                     self.store.update_model(model_id, state="ready", error=None, action=action, meta=cached.get("meta") or recipe)
                 continue
+            if self.store.shared and not self.store.try_lock(f"build:{model_id}", BUILD_LOCK_S):
+                continue  # another replica builds it
             if row is not None:
                 self.store.delete_model(model_id)
             self.store.add_model(model_id, f"{action} (synthesised)", action, f"synth:{action}", builtin=True, meta=recipe)

@@ -93,6 +93,8 @@ class JobInfo(BaseModel):
     summary: dict | None = Field(default=None, description="the run's summary once done (frames, fps, stages, ...)")
     error: str | None = None
     input_name: str | None = Field(default=None, description="the client's file name (shown only, never used as a path)")
+    worker: str | None = Field(default=None, description="the worker that runs or ran it ('local': the server's own pool)")
+    attempts: int = Field(default=0, ge=0, description="how many times a worker started it (more than 1: a worker died mid-job)")
     status_url: str
     stream_url: str
     video_url: str
@@ -115,6 +117,8 @@ class Readiness(BaseModel):
     models: dict[str, str] = Field(description="state of each built-in model, by action")
     queued_jobs: int
     running_jobs: int
+    backend: Literal["sqlite", "redis"] = Field(default="sqlite", description="where jobs and their state live")
+    problem: str | None = Field(default=None, description="why the server is not ready, where it is not")
 
 
 class Sample(BaseModel):

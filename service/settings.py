@@ -40,6 +40,18 @@ def _env_actions(name: str, default: tuple[str, ...]) -> tuple[str, ...]:
     return actions
 
 
+def check_redis_url(url: str, what: str) -> str:
+    """``url`` if it is a Redis URL, else :class:`SettingsError` naming ``what``."""
+    if not url.startswith(("redis://", "rediss://", "unix://")):
+        raise SettingsError(f"{what} must be a Redis URL such as redis://127.0.0.1:6379/0, got {url!r}")
+    return url
+
+
+def _env_redis_url(name: str) -> str | None:
+    value = os.environ.get(name, "").strip()
+    return check_redis_url(value, f"environment variable {name}") if value else None
+
+
 @dataclass(frozen=True)
 class Settings:
     """Everything the service is configured with (each from a ``VFRIEND_*`` variable, see :meth:`from_env`).
@@ -67,6 +79,16 @@ class Settings:
         counted (``VFRIEND_LIVE_MAX_PENDING``, default 2).
     max_live_sessions : live connections served at once (``VFRIEND_MAX_LIVE``, default 4); beyond, 503.
     sample_dirs : folders whose videos the viewer offers as samples (the data dir's ``samples/`` always).
+    redis_url : run distributed on this Redis (``VFRIEND_REDIS_URL``, ``--redis``): job state, the
+        job queue (a Redis Stream with one consumer group) and pose streams there, shared by every
+        API replica and worker; None (the default): SQLite and in-process workers.
+    workers : with Redis, jobs the API process itself runs at once (``--workers``; 0: API only);
+        None: ``concurrency``.
+    worker_name : with Redis, this process's consumer name (``--name``; default host-pid).
+    claim_timeout_s : with Redis, a job whose worker has not refreshed its claim for this long
+        is taken over by another worker (``VFRIEND_CLAIM_TIMEOUT_S``, default 30).
+    max_attempts : with Redis, a job started this many times without finishing (its workers died)
+        fails instead of running again (``VFRIEND_MAX_ATTEMPTS``, default 3).
     """
 
     data_dir: Path = Path("vfriend-data")
@@ -83,6 +105,11 @@ class Settings:
     live_max_pending: int = 2
     max_live_sessions: int = 4
     sample_dirs: tuple[Path, ...] = field(default=())
+    redis_url: str | None = None
+    workers: int | None = None
+    worker_name: str | None = None
+    claim_timeout_s: float = 30.0
+    max_attempts: int = 3
 
     @classmethod
     def from_env(cls, data_dir: str | Path | None = None) -> "Settings":
@@ -104,6 +131,9 @@ class Settings:
             process_width=_env_number("VFRIEND_PROCESS_WIDTH", 320, 16),
             live_max_pending=_env_number("VFRIEND_LIVE_MAX_PENDING", 2, 1),
             max_live_sessions=_env_number("VFRIEND_MAX_LIVE", 4, 0),
+            redis_url=_env_redis_url("VFRIEND_REDIS_URL"),
+            claim_timeout_s=_env_number("VFRIEND_CLAIM_TIMEOUT_S", 30.0, 1.0, float),
+            max_attempts=_env_number("VFRIEND_MAX_ATTEMPTS", 3, 1),
         )
 
     @property

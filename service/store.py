@@ -1,7 +1,14 @@
-"""Job and model state in SQLite (the embedded default): one file under the data dir, WAL mode.
+"""Job and model state: the :class:`StateStore` protocol and its embedded default, SQLite.
 
-Each call opens a short-lived connection, so the store is safe to use from the event loop and
-from worker threads alike; WAL lets readers (status polls) run while a job writes progress.
+:class:`Store` keeps the state in one SQLite file under the data dir, WAL mode. Each call opens
+a short-lived connection, so the store is safe to use from the event loop and from worker
+threads alike; WAL lets readers (status polls) run while a job writes progress. The distributed
+backend, :class:`service.redis_store.RedisStore`, keeps the same rows in Redis; the routes, the
+job runners and the model registry only use the protocol.
+
+Every method blocks (a file or a network round trip): call it off the event loop
+(``asyncio.to_thread``) or from a worker thread. A backend that cannot be reached raises
+:class:`StoreUnavailable` (answered 503).
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Protocol
 
 JOB_STATES = ("queued", "running", "done", "failed", "cancelled", "interrupted")
 FINAL_JOB_STATES = ("done", "failed", "cancelled", "interrupted")
@@ -33,7 +40,9 @@ CREATE TABLE IF NOT EXISTS jobs (
     stages TEXT NOT NULL DEFAULT '{}',
     summary TEXT,
     error TEXT,
-    upload_name TEXT
+    upload_name TEXT,
+    worker TEXT,
+    attempts INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS jobs_created ON jobs(created_at);
 CREATE TABLE IF NOT EXISTS models (
@@ -65,6 +74,16 @@ class JobRow:
     summary: dict | None
     error: str | None
     upload_name: str | None
+    worker: str | None = None  # the name of the worker that runs (or ran) it
+    attempts: int = 0  # how many times a worker started it
+
+
+#: Columns added after the first release, with their declarations: added to older databases at open.
+_ADDED_JOB_COLUMNS = {"worker": "TEXT", "attempts": "INTEGER NOT NULL DEFAULT 0"}
+
+
+class StoreUnavailable(RuntimeError):
+    """The state backend (Redis) cannot be reached just now."""
 
 
 @dataclass
@@ -84,8 +103,38 @@ def new_id() -> str:
     return uuid.uuid4().hex
 
 
+class StateStore(Protocol):
+    """Where jobs and models live: :class:`Store` (SQLite, one server) or
+    :class:`service.redis_store.RedisStore` (shared by every API replica and worker).
+
+    ``shared`` is True when other processes use the same state (then nothing may assume it is
+    the only server: no "everything running was interrupted" at start).
+    """
+
+    shared: bool
+
+    def add_job(self, job_id: str, model_id: str, options: dict, upload_name: str | None, frames_total: int | None) -> JobRow: ...
+    def job(self, job_id: str) -> JobRow | None: ...
+    def jobs(self, limit: int = 50, offset: int = 0, state: str | None = None) -> tuple[list[JobRow], int]: ...
+    def count_jobs_by_state(self) -> dict[str, int]: ...
+    def update_job(self, job_id: str, **fields: Any) -> None: ...
+    def set_job_state(self, job_id: str, state: str, *, only_from: tuple[str, ...] | None = None, **fields: Any) -> bool: ...
+    def delete_job(self, job_id: str) -> None: ...
+    def job_ids(self, states: tuple[str, ...] | None = None) -> list[str]: ...
+    def mark_running_interrupted(self) -> list[str]: ...
+    def add_model(self, model_id: str, name: str, action: str | None, source: str, builtin: bool = False, meta: dict | None = None) -> ModelRow: ...
+    def model(self, model_id: str) -> ModelRow | None: ...
+    def models(self) -> list[ModelRow]: ...
+    def update_model(self, model_id: str, **fields: Any) -> None: ...
+    def delete_model(self, model_id: str) -> None: ...
+    def mark_training_failed(self) -> list[str]: ...
+    def try_lock(self, name: str, ttl_s: float) -> bool: ...
+
+
 class Store:
     """SQLite-backed store of jobs and models. ``path``: the database file (created if missing)."""
+
+    shared = False
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -93,6 +142,14 @@ class Store:
         with self._connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
             db.executescript(_SCHEMA)
+            present = {row[1] for row in db.execute("PRAGMA table_info(jobs)").fetchall()}
+            for column, declaration in _ADDED_JOB_COLUMNS.items():
+                if column not in present:
+                    db.execute(f"ALTER TABLE jobs ADD COLUMN {column} {declaration}")
+
+    def try_lock(self, name: str, ttl_s: float) -> bool:
+        """One server owns its SQLite file: every lock is its own."""
+        return True
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
@@ -233,6 +290,7 @@ def _job(row: sqlite3.Row) -> JobRow:
         started_at=row["started_at"], finished_at=row["finished_at"], frames_done=row["frames_done"],
         frames_total=row["frames_total"], options=_loads(row["options"]) or {}, stages=_loads(row["stages"]) or {},
         summary=_loads(row["summary"]), error=row["error"], upload_name=row["upload_name"],
+        worker=row["worker"], attempts=int(row["attempts"] or 0),
     )
 
 

@@ -43,7 +43,7 @@ def job_info(job: JobRow) -> JobInfo:
         finished_at=job.finished_at, progress=progress, frames_done=job.frames_done, frames_total=job.frames_total,
         options=JobOptions(**{k: job.options[k] for k in JobOptions.model_fields if k in job.options}),
         stages={k: StageFigures(**v) for k, v in (job.stages or {}).items()},
-        summary=job.summary, error=job.error, input_name=job.upload_name, status_url=base, stream_url=f"{base}/stream",
+        summary=job.summary, error=job.error, input_name=job.upload_name, worker=job.worker, attempts=job.attempts, status_url=base, stream_url=f"{base}/stream",
         video_url=f"{base}/video", poses_url=f"{base}/poses",
     )
 

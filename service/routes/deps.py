@@ -10,22 +10,22 @@ from typing import Annotated
 from fastapi import Depends
 from starlette.requests import HTTPConnection
 
-from ..jobs import JobManager
+from ..jobs import JobQueue
 from ..live import LiveStats
 from ..registry import ModelRegistry
 from ..settings import Settings
-from ..store import Store
+from ..store import StateStore
 
 
 def get_settings(connection: HTTPConnection) -> Settings:
     return connection.app.state.settings
 
 
-def get_store(connection: HTTPConnection) -> Store:
+def get_store(connection: HTTPConnection) -> StateStore:
     return connection.app.state.store
 
 
-def get_jobs(connection: HTTPConnection) -> JobManager:
+def get_jobs(connection: HTTPConnection) -> JobQueue:
     return connection.app.state.jobs
 
 
@@ -38,7 +38,7 @@ def get_live_stats(connection: HTTPConnection) -> LiveStats:
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
-StoreDep = Annotated[Store, Depends(get_store)]
-JobsDep = Annotated[JobManager, Depends(get_jobs)]
+StoreDep = Annotated[StateStore, Depends(get_store)]
+JobsDep = Annotated[JobQueue, Depends(get_jobs)]
 RegistryDep = Annotated[ModelRegistry, Depends(get_registry)]
 LiveStatsDep = Annotated[LiveStats, Depends(get_live_stats)]

@@ -72,9 +72,9 @@ async def create_job(
     options = {"lag": lag, "layers": layers, "particles": particles, "estimate_size": estimate_size}
     await asyncio.to_thread(store.add_job, job_id, model, options, (video.filename or "")[:200], info.frames)
     try:
-        jobs.submit(job_id)
+        await jobs.submit(job_id)
     except QueueFull as exc:
-        store.delete_job(job_id)
+        await asyncio.to_thread(store.delete_job, job_id)
         await asyncio.to_thread(shutil.rmtree, directory, True)
         raise ApiError(503, "busy", str(exc)) from None
     base = f"/v1/jobs/{job_id}"

@@ -64,15 +64,19 @@ class Server:
     data_dir : its ``--data-dir``.
     env : extra environment variables (``VFRIEND_*``).
     concurrency : its ``--concurrency``.
+    args : further arguments (e.g. ``["--redis", URL, "--workers", "0"]``).
+    name : names its log file (several servers may share a data dir).
     """
 
-    def __init__(self, data_dir: Path, env: dict | None = None, concurrency: int = 1):
+    def __init__(self, data_dir: Path, env: dict | None = None, concurrency: int = 1, args: list[str] | None = None,
+                 name: str = "server"):
         self.data_dir = Path(data_dir)
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         self.concurrency = concurrency
+        self.args = list(args or [])
         self.process: subprocess.Popen | None = None
         self.port = None
-        self.log_path = self.data_dir.parent / f"{self.data_dir.name}-server.log"
+        self.log_path = self.data_dir.parent / f"{self.data_dir.name}-{name}.log"
 
     @property
     def url(self) -> str:
@@ -87,7 +91,7 @@ class Server:
         log = open(self.log_path, "ab")
         self.process = subprocess.Popen(
             [sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1", "--port", str(self.port),
-             "--data-dir", str(self.data_dir), "--concurrency", str(self.concurrency)],
+             "--data-dir", str(self.data_dir), "--concurrency", str(self.concurrency), *self.args],
             cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT,
         )
         log.close()

@@ -1,0 +1,139 @@
+"""A real Redis for the tests: Debian's ``redis-server``, started by the test itself on a free
+loopback port in a temporary directory (never a system service), and stopped after.
+
+Where ``redis-server`` is not installed the tests that need it skip, saying so — unless
+``VFRIEND_CI=1``, where they fail naming it (CI must run them). ``vfriend worker`` processes
+are started the way :class:`service_helpers.Server` starts ``vfriend serve``.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import redis
+from service_helpers import REPO, free_port, wait_until
+
+REDIS_SERVER = "redis-server"
+
+
+def redis_server_path() -> str:
+    """The ``redis-server`` to run, or a skip (a failure under ``VFRIEND_CI=1``) saying it is missing."""
+    path = shutil.which(REDIS_SERVER) or ("/usr/bin/redis-server" if Path("/usr/bin/redis-server").is_file() else None)
+    if path is None:
+        message = ("needs Debian's redis-server (apt-get install redis-server): the Redis tests start their own "
+                   "on a loopback port")
+        if os.environ.get("VFRIEND_CI") == "1":
+            pytest.fail(f"VFRIEND_CI=1 and redis-server is missing: {message}")
+        pytest.skip(message)
+    return path
+
+
+class RedisServer:
+    """``redis-server --port N --bind 127.0.0.1 --dir DIR --appendonly yes --save ""`` as a subprocess."""
+
+    def __init__(self, directory: Path):
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.executable = redis_server_path()
+        self.port = free_port()
+        self.process: subprocess.Popen | None = None
+        self.log_path = self.directory / "redis.log"
+
+    @property
+    def url(self) -> str:
+        return f"redis://127.0.0.1:{self.port}/0"
+
+    def client(self) -> redis.Redis:
+        return redis.Redis(host="127.0.0.1", port=self.port, socket_timeout=5, socket_connect_timeout=2)
+
+    def start(self) -> "RedisServer":
+        """Start it (again, on the same port and directory: its append-only file is reloaded)."""
+        log = open(self.log_path, "ab")
+        self.process = subprocess.Popen(
+            [self.executable, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", str(self.directory),
+             "--appendonly", "yes", "--save", "", "--protected-mode", "yes"],
+            stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+
+        def answers():
+            if self.process.poll() is not None:
+                raise AssertionError(f"redis-server exited with {self.process.returncode}: {self.log_path.read_text()[-2000:]}")
+            try:
+                return self.client().ping()
+            except redis.RedisError:
+                return False
+
+        wait_until(answers, 30, interval=0.1, what="redis-server to answer PING")
+        return self
+
+    def kill(self) -> None:
+        """SIGKILL: no chance to write anything more (a crash)."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+class Worker:
+    """``python -m service.cli worker --redis URL --data-dir DIR --name NAME`` as a subprocess."""
+
+    def __init__(self, redis_url: str, data_dir: Path, name: str, env: dict | None = None, concurrency: int = 1):
+        self.redis_url, self.data_dir, self.name = redis_url, Path(data_dir), name
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        self.concurrency = concurrency
+        self.process: subprocess.Popen | None = None
+        self.log_path = self.data_dir.parent / f"worker-{name}.log"
+
+    def start(self) -> "Worker":
+        log = open(self.log_path, "ab")
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "worker", "--redis", self.redis_url, "--data-dir", str(self.data_dir),
+             "--name", self.name, "--concurrency", str(self.concurrency)],
+            cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        wait_until(lambda: self.process.poll() is not None or "running up to" in self.log_tail(), 60, interval=0.2,
+                   what=f"worker {self.name} to start")
+        assert self.process.poll() is None, f"worker {self.name} exited:\n{self.log_tail()}"
+        return self
+
+    def log_tail(self, lines: int = 40) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+    def kill(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+@pytest.fixture()
+def redis_server(tmp_path):
+    """A fresh redis-server of the test's own, stopped after it."""
+    server = RedisServer(tmp_path / "redis").start()
+    try:
+        yield server
+    finally:
+        server.kill()
