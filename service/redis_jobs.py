@@ -184,6 +184,9 @@ class RedisWorker:
         self._cancel_asked: set[str] = set()
         self._backlog: deque[tuple[str, str]] = deque()
         self._stopping = False
+        self._redis_was_down = False
+        self._claims_from = 0.0  # no take-overs before this (monotonic): live workers refresh their claims first
+        self.heartbeat_s = min(HEARTBEAT_S, settings.claim_timeout_s / 3)
 
     async def start(self) -> None:
         self.redis = async_client(self.settings.redis_url)
@@ -203,21 +206,19 @@ class RedisWorker:
     async def stop(self) -> None:
         """Stop: running jobs are stopped and handed back to the queue at once (not acknowledged)."""
         self._stopping = True
+        held = list(self._held)
         running = list(self._running.values())
         for task in running:
             task.cancel()
         if running:
             await asyncio.wait(running, timeout=STOP_TIMEOUT_S)
-        for entry_id in list(self._held):
-            try:  # idle past the claim timeout: another worker takes it over at once
-                await self.redis.xclaim(QUEUE, GROUP, self.name, 0, [entry_id], idle=self.claim_ms + 1, justid=True)
-            except REDIS_DOWN:
-                pass
         for task in self._tasks:
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
         try:
             await self.redis.zrem(WORKERS, self.name)
+            for entry_id in held:  # idle past the claim timeout: another worker takes it over at once
+                await self.redis.xclaim(QUEUE, GROUP, self.name, 0, [entry_id], idle=self.claim_ms + 1, justid=True)
         except REDIS_DOWN:
             pass
         await self.redis.aclose()
@@ -231,28 +232,45 @@ class RedisWorker:
                 await self.redis.zremrangebyscore(WORKERS, "-inf", now - 3600)
             except REDIS_DOWN:
                 pass
-            await asyncio.sleep(HEARTBEAT_S)
+            await asyncio.sleep(self.heartbeat_s)
 
     # --- taking entries -----------------------------------------------------------------------
     async def _next_entry(self) -> tuple[str, str] | None:
         if self._backlog:
             return self._backlog.popleft()
-        _, claimed, *_ = await self.redis.xautoclaim(QUEUE, GROUP, self.name, self.claim_ms, "0-0", count=1)
+        claimed = []
+        if time.monotonic() >= self._claims_from:
+            _, claimed, *_ = await self.redis.xautoclaim(QUEUE, GROUP, self.name, self.claim_ms, "0-0", count=1)
         for entry_id, fields in claimed:
-            if fields and entry_id.decode() not in self._held:
-                log.warning("worker %s: took over job %s (its worker stopped answering)", self.name, fields[b"job"].decode())
-                return entry_id.decode(), fields[b"job"].decode()
+            entry_id, job_id = entry_id.decode(), fields[b"job"].decode() if fields else None
+            if job_id is None or entry_id in self._held:
+                continue
+            owner = await self._live_owner(job_id)
+            if owner is not None:  # its worker lives (its claim went stale in a Redis outage): give it back
+                await self.redis.xclaim(QUEUE, GROUP, owner, 0, [entry_id], justid=True)
+                continue
+            log.warning("worker %s: took over job %s (its worker stopped answering)", self.name, job_id)
+            return entry_id, job_id
         got = await self.redis.xreadgroup(GROUP, self.name, {QUEUE: ">"}, count=1, block=1000)
         for _, entries in got or []:
             for entry_id, fields in entries:
                 return entry_id.decode(), fields[b"job"].decode()
         return None
 
+    async def _live_owner(self, job_id: str) -> str | None:
+        """The worker running ``job_id`` if it is another one whose heartbeat is fresher than the claim timeout."""
+        job = await asyncio.to_thread(self.store.job, job_id)
+        if job is None or job.state != "running" or not job.worker or job.worker == self.name:
+            return None
+        seen = await self.redis.zscore(WORKERS, job.worker)
+        return job.worker if seen is not None and time.time() - seen < self.settings.claim_timeout_s else None
+
     async def _slot(self) -> None:
         while True:
             try:
                 entry = await self._next_entry()
             except REDIS_DOWN:
+                self._redis_was_down = True
                 await asyncio.sleep(0.5)
                 continue
             except redis.ResponseError as exc:
@@ -260,6 +278,10 @@ class RedisWorker:
                     raise
                 await retrying_async(lambda: ensure_group(self.redis), "creating the consumer group")
                 continue
+            if self._redis_was_down:  # Redis is back: give live workers a claim timeout to refresh their claims
+                self._redis_was_down = False
+                self._claims_from = time.monotonic() + self.settings.claim_timeout_s
+                log.info("worker %s: Redis answers again", self.name)
             if entry is None:
                 continue
             entry_id, job_id = entry
