@@ -21,11 +21,11 @@ Prints ONE JSON object. Usage: ``python bench/scale.py [--jobs 4] [--layers 6] [
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -46,25 +46,16 @@ from service.redis_jobs import RedisPoseStream, poses_key  # noqa: E402
 VFRIEND = [sys.executable, "-m", "service.cli"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _bench_service():
+    """bench/service.py, for its helpers (its module name would clash with the service package)."""
+    spec = importlib.util.spec_from_file_location("bench_service", REPO / "bench" / "service.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def _wait(check, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while not check():
-        if time.monotonic() > deadline:
-            raise SystemExit(f"bench: timed out waiting for {what}")
-        time.sleep(0.2)
-
-
-def _answers(url: str, path: str) -> bool:
-    try:
-        return httpx.get(f"{url}{path}", timeout=2).status_code == 200
-    except httpx.HTTPError:
-        return False
+_helpers = _bench_service()
+_free_port, _wait, _ready = _helpers._free_port, _helpers._wait, _helpers._ready
 
 
 def _start(args: list[str], env: dict, log: Path) -> subprocess.Popen:
@@ -173,7 +164,7 @@ def main() -> None:
         url = f"http://127.0.0.1:{api_port}"
         processes.append(_start(["serve", "--port", str(api_port), "--data-dir", str(root / "data"), "--redis", redis_url,
                                  "--workers", "0"], env, root / "api.log"))
-        _wait(lambda: _answers(url, "/readyz"), 300, "the API replica and its built-in model")
+        _wait(lambda: _ready(url), 300, "the API replica and its built-in model")
         options = {"layers": str(args.layers), "particles": str(args.particles), "lag": "10"}
         runs = {"1_workers": [], "2_workers": []}
         for repeat in range(args.repeats):

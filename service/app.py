@@ -108,7 +108,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   summary="A virtual partner who reacts to the person in your video: REST uploads, WebSocket pose streams.")
     app.state.settings = settings
     app.state.live = LiveStats()
-    app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes + FORM_OVERHEAD_BYTES)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes + FORM_OVERHEAD_BYTES, limit_bytes=settings.max_upload_bytes)
     app.add_middleware(ApiKeyAuth, settings=settings)  # added last, so it runs first
     install_error_handlers(app)
     # The order of inclusion is the order of the paths in the OpenAPI document.

@@ -30,7 +30,7 @@ import redis.asyncio.retry
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
-from .store import FINAL_JOB_STATES, JOB_STATES, JobRow, ModelRow, StoreUnavailable
+from .store import JOB_STATES, JobRow, ModelRow, StoreUnavailable, state_change
 
 #: Prefix of every key the service writes.
 PREFIX = "vf:"
@@ -178,12 +178,7 @@ class RedisStore:
     @_unavailable
     def set_job_state(self, job_id: str, state: str, *, only_from: tuple[str, ...] | None = None, **fields: Any) -> bool:
         """Move a job to ``state`` (optionally only if it is in one of ``only_from``), atomically; True if it moved."""
-        assert state in JOB_STATES
-        now = time.time()
-        if state == "running":
-            fields.setdefault("started_at", now)
-        if state in FINAL_JOB_STATES:
-            fields.setdefault("finished_at", now)
+        fields = state_change(state, fields)
         allowed = list(only_from or ())
         args = [state, len(allowed), *allowed, *_flatten(_encode(fields))]
         return bool(self._set_state(keys=[self.job_key(job_id), f"{PREFIX}jobs:"], args=args))

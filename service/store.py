@@ -103,6 +103,18 @@ def new_id() -> str:
     return uuid.uuid4().hex
 
 
+def state_change(state: str, fields: dict[str, Any]) -> dict[str, Any]:
+    """The fields a move to ``state`` writes: ``fields`` plus ``started_at`` (to ``running``) or
+    ``finished_at`` (to a final state), now, unless given."""
+    assert state in JOB_STATES
+    fields = dict(fields)
+    if state == "running":
+        fields.setdefault("started_at", time.time())
+    if state in FINAL_JOB_STATES:
+        fields.setdefault("finished_at", time.time())
+    return fields
+
+
 class StateStore(Protocol):
     """Where jobs and models live: :class:`Store` (SQLite, one server) or
     :class:`service.redis_store.RedisStore` (shared by every API replica and worker).
@@ -201,12 +213,7 @@ class Store:
 
     def set_job_state(self, job_id: str, state: str, *, only_from: tuple[str, ...] | None = None, **fields: Any) -> bool:
         """Move a job to ``state`` (optionally only if it is in one of ``only_from``); True if it moved."""
-        assert state in JOB_STATES
-        now = time.time()
-        if state == "running":
-            fields.setdefault("started_at", now)
-        if state in FINAL_JOB_STATES:
-            fields.setdefault("finished_at", now)
+        fields = state_change(state, fields)
         for key in ("stages", "summary"):
             if key in fields and fields[key] is not None:
                 fields[key] = json.dumps(fields[key])

@@ -23,6 +23,9 @@ from pipeline.vision.video import COUNT_SLACK_FRAMES, COUNT_TOLERANCE, VideoInfo
 
 from .settings import Settings
 
+#: Fewest frames a job can run on (the background is learnt from several frames).
+MIN_FRAMES = 2
+
 CHUNK_BYTES = 1024 * 1024
 
 #: Room for the multipart framing and the small form fields next to the file, bytes.
@@ -78,14 +81,17 @@ class BodyLimit:
     Parameters
     ----------
     app : the ASGI app it wraps.
-    max_bytes : the largest request body let through, bytes.
+    max_bytes : the largest request body let through, bytes (the upload limit plus the multipart form's own bytes).
+    limit_bytes : the upload limit the message names (default ``max_bytes``): ``VFRIEND_MAX_UPLOAD_MB``
+        as set, not the allowance for the form around the file.
     """
 
-    def __init__(self, app, max_bytes: int):
+    def __init__(self, app, max_bytes: int, limit_bytes: int | None = None):
         self.app, self.max_bytes = app, int(max_bytes)
+        self.limit_bytes = self.max_bytes if limit_bytes is None else int(limit_bytes)
 
     def _body(self) -> dict:
-        return error_body("too_large", f"the upload is larger than the limit of {self.max_bytes / 2**20:g} MB")
+        return error_body("too_large", f"the upload is larger than the limit of {self.limit_bytes / 2**20:g} MB")
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -176,6 +182,9 @@ def check_video(path: Path, settings: Settings) -> VideoInfo:
     if abs(decoded - info.frames) > max(COUNT_SLACK_FRAMES, COUNT_TOLERANCE * info.frames):
         raise VideoRejected(422, "invalid_video", f"video: {decoded} frames decode but the header declares "
                                                   f"{info.frames}: the file is truncated or corrupt")
+    if decoded < MIN_FRAMES:
+        raise VideoRejected(422, "invalid_video", f"video: {decoded} frame decodes; a job needs at least {MIN_FRAMES} "
+                                                  f"(the empty scene is learnt from several frames)")
     if decoded / info.fps > settings.max_duration_s:
         raise VideoRejected(422, "video_too_long", f"video: duration {decoded / info.fps:.1f} s exceeds the limit "
                                                    f"of {settings.max_duration_s:g} s")

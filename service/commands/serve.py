@@ -25,22 +25,25 @@ GRACEFUL_SHUTDOWN_S = 5
 LOG_FORMAT = "%(levelname)s:     %(name)s: %(message)s"
 
 
-def _settings(args) -> Settings:
-    """The settings of ``serve`` / ``worker``: the environment, then the command's options."""
-    settings = Settings.from_env(args.data_dir)
-    if getattr(args, "redis", None):
-        settings = dataclasses.replace(settings, redis_url=check_redis_url(args.redis, "--redis"))
+def _settings(args) -> Settings | None:
+    """The settings of ``serve`` / ``worker``: the environment, then the command's options; None
+    (the error printed) when a value is malformed. Starts the log too."""
+    logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
+    try:
+        settings = Settings.from_env(args.data_dir)
+        if getattr(args, "redis", None):
+            settings = dataclasses.replace(settings, redis_url=check_redis_url(args.redis, "--redis"))
+    except SettingsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
     if args.concurrency is not None:
         settings = dataclasses.replace(settings, concurrency=args.concurrency)
     return settings
 
 
 def serve(args) -> int:
-    logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
-    try:
-        settings = _settings(args)
-    except SettingsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    settings = _settings(args)
+    if settings is None:
         return 2
     if args.workers is not None:
         if not settings.redis_url:
@@ -65,11 +68,8 @@ def serve(args) -> int:
 
 
 def worker(args) -> int:
-    logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
-    try:
-        settings = _settings(args)
-    except SettingsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    settings = _settings(args)
+    if settings is None:
         return 2
     if not settings.redis_url:
         print("error: vfriend worker needs --redis URL (or VFRIEND_REDIS_URL)", file=sys.stderr)

@@ -18,7 +18,7 @@ from pipeline.stream.posestream import read_pose_stream
 from ..errors import ApiError
 from ..jobs import QueueFull
 from ..schemas import ErrorResponse, JobCreated, JobInfo, JobList
-from ..store import JOB_STATES, new_id
+from ..store import FINAL_JOB_STATES, JOB_STATES, new_id
 from ..uploads import VideoRejected, check_video, save_upload
 from .common import ERRORS, NOT_FOUND, VIDEO_SUFFIXES, job_info, row_or_404
 from .deps import JobsDep, SettingsDep, StoreDep
@@ -65,7 +65,8 @@ async def create_job(
         info = await asyncio.to_thread(check_video, target, settings)
     except VideoRejected as exc:
         await asyncio.to_thread(shutil.rmtree, directory, True)
-        raise ApiError(exc.status, exc.code, exc.message, "video") from None
+        named = exc.message.replace("video:", f"video {(video.filename or 'upload')[:200]!r}:", 1)  # the client's file
+        raise ApiError(exc.status, exc.code, named, "video") from None
     except BaseException:
         await asyncio.to_thread(shutil.rmtree, directory, True)
         raise
@@ -128,6 +129,9 @@ async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDe
     job = await row_or_404(store.job, job_id, "job", "job_id")
     path = jobs.job_dir(job_id) / "poses.msgpack"
     if not path.exists():
+        if job.state in FINAL_JOB_STATES:
+            raise ApiError(409, "no_poses", f"job '{job_id}' is {job.state}: it has no poses and will have none "
+                                            "(a stopped job's partial files are removed)", "job_id")
         raise ApiError(409, "not_ready", f"job '{job_id}' is {job.state} and has no poses yet", "job_id")
     if "application/json" in request.headers.get("accept", ""):
         frames, summary = await asyncio.to_thread(read_pose_stream, path)

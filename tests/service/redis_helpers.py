@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import redis
-from service_helpers import REPO, free_port, wait_until
+from service_helpers import REPO, Process, free_port, wait_until
 
 REDIS_SERVER = "redis-server"
 
@@ -34,7 +33,7 @@ def redis_server_path() -> str:
     return path
 
 
-class RedisServer:
+class RedisServer(Process):
     """``redis-server --port N --bind 127.0.0.1 --dir DIR --appendonly yes --save ""`` as a subprocess."""
 
     def __init__(self, directory: Path):
@@ -72,22 +71,9 @@ class RedisServer:
         wait_until(answers, 30, interval=0.1, what="redis-server to answer PING")
         return self
 
-    def kill(self) -> None:
-        """SIGKILL: no chance to write anything more (a crash)."""
-        if self.process is not None and self.process.poll() is None:
-            self.process.kill()
-            self.process.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
 
-class Worker:
+class Worker(Process):
     """``python -m service.cli worker --redis URL --data-dir DIR --name NAME`` as a subprocess."""
 
     def __init__(self, redis_url: str, data_dir: Path, name: str, env: dict | None = None, concurrency: int = 1):
@@ -108,25 +94,6 @@ class Worker:
                    what=f"worker {self.name} to start")
         assert self.process.poll() is None, f"worker {self.name} exited:\n{self.log_tail()}"
         return self
-
-    def log_tail(self, lines: int = 40) -> str:
-        try:
-            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return ""
-
-    def kill(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.kill()
-            self.process.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
 
 @pytest.fixture()

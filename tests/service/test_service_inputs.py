@@ -35,7 +35,7 @@ def _job_folders(server) -> set[str]:
     ("zero_frames", 422, "invalid_video", "no frames"),
     ("too_long", 422, "video_too_long", "duration 21.0 s exceeds the limit of 20 s"),
     ("too_large", 422, "video_too_large", "656x496 exceeds the limit of 640x480"),
-    ("big", 413, "too_large", "limit of 1"),
+    ("big", 413, "too_large", "limit of 1 MB"),  # VFRIEND_MAX_UPLOAD_MB=1, not the form's allowance on top
 ])
 def test_bad_videos_are_refused(server, client, media, name, status, code, words):
     before = _job_folders(server)

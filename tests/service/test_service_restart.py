@@ -36,6 +36,8 @@ def test_crash_mid_job_then_restart(seeded_dir, media):
             stream = asyncio.run(collect_stream(server.ws + running["stream_url"]))
             assert stream == [{**stream[0], "type": "summary", "state": "interrupted"}]
             assert client.get(running["video_url"]).status_code == 409
+            poses = client.get(f"/v1/jobs/{running['id']}/poses")
+            assert poses.status_code == 409 and "will have none" in poses.json()["error"]["message"], "not 'no poses yet'"
 
             # a job that had not started is queued again and runs
             assert wait_job(client, waiting["id"])["state"] == "done"
