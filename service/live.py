@@ -63,6 +63,15 @@ class LiveStats:
         self.frames = 0
         self.dropped = 0
 
+    def open_session(self, limit: int) -> bool:
+        """Count one more session if fewer than ``limit`` are open (one step, so the limit holds
+        under concurrency); False if not. The caller ends it with ``add(sessions=-1)``."""
+        with self._lock:
+            if self.sessions >= limit:
+                return False
+            self.sessions += 1
+            return True
+
     def add(self, sessions: int = 0, frames: int = 0, dropped: int = 0) -> None:
         with self._lock:
             self.sessions += sessions
@@ -157,7 +166,6 @@ async def serve_live(websocket: WebSocket, bundle, settings: Settings, options: 
             wake.set()
 
     receiver = asyncio.create_task(receive(), name="live-receive")
-    stats.add(sessions=1)
     try:
         while not (closed and not pending):
             if not pending:
@@ -181,7 +189,6 @@ async def serve_live(websocket: WebSocket, bundle, settings: Settings, options: 
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
-        stats.add(sessions=-1)
         receiver.cancel()
         await asyncio.gather(receiver, return_exceptions=True)
         executor.shutdown(wait=False, cancel_futures=True)

@@ -21,7 +21,8 @@ from .deps import LiveStatsDep, RegistryDep, SettingsDep
 router = APIRouter()
 
 #: The integer query parameters of a live session and their ranges.
-LIVE_LIMITS = {"lag": (0, 120), "layers": (1, 30), "particles": (16, 4096), "warmup": (1, 300)}
+#: ``warmup`` from 2: the background model (Horprasert) is learnt from at least two frames.
+LIVE_LIMITS = {"lag": (0, 120), "layers": (1, 30), "particles": (16, 4096), "warmup": (2, 300)}
 
 
 @router.websocket("/v1/live")
@@ -32,20 +33,24 @@ async def live(websocket: WebSocket, settings: SettingsDep, registry: RegistryDe
         options = _live_options(params)
     except ApiError as exc:
         return await refuse(websocket, exc.status, exc.code, exc.message, exc.field)
-    if stats.sessions >= settings.max_live_sessions:
+    # The slot is taken before anything is awaited, so connections arriving together cannot all pass the check.
+    if not stats.open_session(settings.max_live_sessions):
         return await refuse(websocket, 503, "busy", f"{settings.max_live_sessions} live sessions are already open")
-    model_id = params.get("model", "synth-handshake")
     try:
-        bundle = await asyncio.to_thread(registry.load, model_id)
-        check_bundle(bundle)
-    except UnknownModel as exc:
-        return await refuse(websocket, 404, "not_found", str(exc), "model")
-    except ModelNotReady as exc:
-        return await refuse(websocket, 409, "model_not_ready", str(exc), "model")
-    except InputError as exc:
-        return await refuse(websocket, 422, "unsuitable_model", f"model: {exc.problem}", "model")
-    await websocket.accept()
-    await serve_live(websocket, bundle, settings, options, stats)
+        model_id = params.get("model", "synth-handshake")
+        try:
+            bundle = await asyncio.to_thread(registry.load, model_id)
+            check_bundle(bundle)
+        except UnknownModel as exc:
+            return await refuse(websocket, 404, "not_found", str(exc), "model")
+        except ModelNotReady as exc:
+            return await refuse(websocket, 409, "model_not_ready", str(exc), "model")
+        except InputError as exc:
+            return await refuse(websocket, 422, "unsuitable_model", f"model: {exc.problem}", "model")
+        await websocket.accept()
+        await serve_live(websocket, bundle, settings, options, stats)
+    finally:
+        stats.add(sessions=-1)
 
 
 def _live_options(params) -> LiveOptions:
