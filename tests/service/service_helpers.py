@@ -56,7 +56,35 @@ def wait_until(check, timeout: float, interval: float = 0.1, what: str = "condit
         time.sleep(interval)
 
 
-class Server:
+class Process:
+    """A subprocess of a test with its log file (``process``, ``log_path`` set by the subclass)."""
+
+    process: subprocess.Popen | None = None
+    log_path: Path
+
+    def log_tail(self, lines: int = 40) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+    def kill(self) -> None:
+        """SIGKILL: it gets no chance to tidy up (a crash)."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait(timeout=10)
+
+    def stop(self, timeout: float = 20) -> None:
+        """SIGTERM, then SIGKILL after ``timeout`` seconds."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+class Server(Process):
     """``python -m service.cli serve`` on a free loopback port, as a subprocess.
 
     Parameters
@@ -64,15 +92,19 @@ class Server:
     data_dir : its ``--data-dir``.
     env : extra environment variables (``VFRIEND_*``).
     concurrency : its ``--concurrency``.
+    args : further arguments (e.g. ``["--redis", URL, "--workers", "0"]``).
+    name : names its log file (several servers may share a data dir).
     """
 
-    def __init__(self, data_dir: Path, env: dict | None = None, concurrency: int = 1):
+    def __init__(self, data_dir: Path, env: dict | None = None, concurrency: int = 1, args: list[str] | None = None,
+                 name: str = "server"):
         self.data_dir = Path(data_dir)
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         self.concurrency = concurrency
+        self.args = list(args or [])
         self.process: subprocess.Popen | None = None
         self.port = None
-        self.log_path = self.data_dir.parent / f"{self.data_dir.name}-server.log"
+        self.log_path = self.data_dir.parent / f"{self.data_dir.name}-{name}.log"
 
     @property
     def url(self) -> str:
@@ -87,7 +119,7 @@ class Server:
         log = open(self.log_path, "ab")
         self.process = subprocess.Popen(
             [sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1", "--port", str(self.port),
-             "--data-dir", str(self.data_dir), "--concurrency", str(self.concurrency)],
+             "--data-dir", str(self.data_dir), "--concurrency", str(self.concurrency), *self.args],
             cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT,
         )
         log.close()
@@ -102,27 +134,6 @@ class Server:
 
         wait_until(healthy, timeout, interval=0.2, what="the server to answer /healthz")
         return self
-
-    def log_tail(self, lines: int = 40) -> str:
-        try:
-            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return ""
-
-    def kill(self) -> None:
-        """SIGKILL: the server gets no chance to tidy up (a crash)."""
-        if self.process is not None and self.process.poll() is None:
-            self.process.kill()
-            self.process.wait(timeout=10)
-
-    def stop(self) -> None:
-        """SIGTERM, then SIGKILL after 20 s."""
-        if self.process is not None and self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
     def client(self, **kwargs) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=30, **kwargs)
