@@ -118,7 +118,7 @@ class TrackerSettings:
     scale_range: tuple[float, float] = (0.85, 1.2)
     walk_prior: float = 0.3
     walk_speeds: tuple[float, float] = (0.6, 0.9)
-    face_prior: float = 0.5
+    face_prior: float = 1.5
     fps: float = 30.0
     model_fps: float = 30.0
 
