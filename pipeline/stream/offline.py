@@ -128,7 +128,7 @@ class TrackedSequence:
 
 def track_silhouettes(tracker, silhouettes: Iterable[np.ndarray], fps: float,
                       progress: Callable[[int], None] | None = None,
-                      facings: Iterable[bool] | None = None) -> TrackedSequence:
+                      facings: Iterable[Facing] | None = None) -> TrackedSequence:
     """Run ``tracker`` (an :class:`AnnealedParticleFilter`) over ``(H, W)`` bool silhouettes.
 
     Only the tracker's ``step`` is timed (``seconds``), so the silhouettes may be produced

@@ -16,7 +16,8 @@ One frame:
    velocity plus noise.
 2. **Anneal.** For layers ``m = 1 … M``: weight every particle by ``exp(-β_m cost)`` where
    ``cost`` is :class:`~pipeline.vision.body_model.Likelihood`'s silhouette cost (plus, while
-   the person walks, a prior that they face the way they go) and ``β_m``
+   the person walks, a prior that they face the way they go, and when the frame shows where
+   they face, :class:`~pipeline.vision.facing.Facing`, a prior toward that) and ``β_m``
    is chosen so that the effective number of particles, ``(Σw)² / Σw²``, is
    ``survival_rate × n_particles`` (Deutscher's survival rate α; solved by a vectorised
    section search over log β). Between layers, resample and diffuse with the dynamics'
