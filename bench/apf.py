@@ -8,18 +8,21 @@ the default camera at 320×240 and 640×480, with a PCA (95 % energy)
 and a 20-state HMM trained on takes 0–2. Rendering and training are not timed.
 
 - ``fps``: frames tracked per second after the first frame (``time.perf_counter`` over the
-  whole ``step``: silhouette maps, prediction, 10 annealing layers, estimate), the faster of
-  ``REPEATS`` identical runs (the machine is shared); ``init_s`` is the first frame (the
-  heading-sector search) on its own; ``cpu_fps`` counts this process's CPU time instead of
-  the wall clock (what the frame rate would be with the cores to itself).
-- ``baseline_fps``: the same tracker, same frames, with the likelihood evaluated one particle
-  at a time by ``body_model.cost_reference`` (the straightforward loop over cones) — measured
-  on ``BASELINE_FRAMES`` frames after the same first frame.
+  whole ``step``: silhouette maps, prediction, 10 annealing layers, estimate, and any
+  recovery search), the faster of ``REPEATS`` identical runs (the machine is shared);
+  ``init_s`` is the first frame (the heading-sector search) on its own; ``cpu_fps`` counts
+  this process's CPU time instead of the wall clock (what the frame rate would be with the
+  cores to itself).
+- ``baseline_fps``: the same tracker on the same frames after the same first frame, the
+  faster of the same ``REPEATS`` runs, with the likelihood evaluated one particle at a time
+  by ``body_model.cost_reference``: the plain one-pose numpy cost (vectorised over cones and
+  sample points, the same sample points). Its costs are checked equal to the batched
+  likelihood's (to ``COST_TOLERANCE``; the script stops otherwise), and ``same_track`` says
+  whether both runs gave the same poses.
 - ``ratio``: ``fps / baseline_fps``.
-- ``likelihood_us``, ``reference_us``: the likelihood alone, microseconds per particle, for
-  256 particles at once and one at a time (the baseline's loop); ``single_us``: the
-  vectorised code called with one particle at a time, which separates what batching over
-  particles gains from what vectorising over points and cones gains.
+- ``likelihood_us``, ``baseline_us``, ``single_us``: the likelihood alone, microseconds per
+  particle, for 256 particles at once, for ``cost_reference`` one pose at a time (the
+  baseline's likelihood), and for the batched code called with one particle at a time.
 - ``mpjpe_mm``: mean per-joint position error of the fast run against the rendered truth.
 
 ``demo`` — what ``vfriend demo`` tracks: the held-out handshake take of
@@ -50,7 +53,7 @@ import platform
 import sys
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -81,8 +84,9 @@ N_LAYERS = 10
 N_PARTICLES = 256
 SETTINGS = TrackerSettings(n_layers=N_LAYERS, n_particles=N_PARTICLES)
 FRAMES = 90
-BASELINE_FRAMES = 2
 REPEATS = 2
+#: Largest difference allowed between the batched and the one-pose cost of a particle.
+COST_TOLERANCE = 1e-9
 N_STATES = 20
 SEED = 0
 #: The tracker before this work: no silhouette opening, no margin, no heading contests, no walking prior.
@@ -93,8 +97,15 @@ class PerParticleLikelihood:
     """The same cost as :class:`Likelihood`, one particle at a time (``cost_reference`` in a loop)."""
 
     def __init__(self, likelihood: Likelihood):
-        self.body = likelihood.body
         self._likelihood = likelihood
+
+    @property
+    def body(self):
+        return self._likelihood.body
+
+    @body.setter
+    def body(self, body):  # the tracker swaps the body when it rescales the person
+        self._likelihood.body = body
 
     def __call__(self, poses: np.ndarray, obs: Observation) -> np.ndarray:
         return np.array([cost_reference(pose, obs, self.body) for pose in poses])
@@ -112,10 +123,8 @@ def train_models(takes):
     return pca, hmm
 
 
-def run_case(size, pca, hmm, truth, stature):
-    camera = Camera.default(*size)
-    silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
-    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, SETTINGS, random_state=SEED)
+def timed_track(tracker, silhouettes):
+    """Track ``silhouettes`` ``REPEATS`` times from a reset tracker → (poses, fps, cpu_fps, init_s), the fastest run."""
     fps, cpu_fps, init_s = 0.0, 0.0, np.inf
     for _ in range(REPEATS):  # the same track each time (reset re-seeds); keep the fastest run
         tracker.reset()
@@ -126,38 +135,58 @@ def run_case(size, pca, hmm, truth, stature):
         results += [tracker.step(s) for s in silhouettes[1:]]
         fps = max(fps, (len(silhouettes) - 1) / (time.perf_counter() - start))
         cpu_fps = max(cpu_fps, (len(silhouettes) - 1) / (time.process_time() - cpu))
-    error = np.linalg.norm(np.array([r.pose for r in results]) - truth, axis=-1).mean() * 1000
+    return np.array([r.pose for r in results]), fps, cpu_fps, init_s
 
-    tracker.reset()
-    tracker.step(silhouettes[0])
+
+def microseconds_per_pose(cost, poses, repeats):
+    """Best-of-``REPEATS`` time of ``repeats`` calls of ``cost()``, microseconds per pose of ``poses``."""
+    best = np.inf
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            cost()
+        best = min(best, (time.perf_counter() - start) / repeats / len(poses) * 1e6)
+    return best
+
+
+def run_case(size, pca, hmm, truth, stature):
+    camera = Camera.default(*size)
+    silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
+    tracker = AnnealedParticleFilter(pca, hmm, camera, stature, SETTINGS, random_state=SEED)
     fast = tracker.likelihood
-    tracker.likelihood = PerParticleLikelihood(fast)
-    start = time.perf_counter()
-    for s in silhouettes[1:1 + BASELINE_FRAMES]:
-        tracker.step(s)
-    baseline_fps = BASELINE_FRAMES / (time.perf_counter() - start)
+    poses, fps, cpu_fps, init_s = timed_track(tracker, silhouettes)
+    error = np.linalg.norm(poses - truth, axis=-1).mean() * 1000
 
-    obs = Observation.from_silhouette(silhouettes[1], camera)
-    poses = tracker.poses(tracker.root, tracker.heading, tracker.coefficients)
-    repeats = 50
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fast(poses, obs)
-    likelihood_us = (time.perf_counter() - start) / repeats / len(poses) * 1e6
-    start = time.perf_counter()
-    for pose in poses:
-        cost_reference(pose, obs, fast.body)
-    reference_us = (time.perf_counter() - start) / len(poses) * 1e6
-    start = time.perf_counter()
-    for pose in poses:
-        fast(pose[None], obs)
-    single_us = (time.perf_counter() - start) / len(poses) * 1e6
+    # The baseline: the first frame as the fast run (not timed in either), then one particle at a time.
+    baseline = PerParticleLikelihood(fast)
+    baseline_fps = 0.0
+    for _ in range(REPEATS):
+        tracker.likelihood = fast
+        tracker.reset()
+        results = [tracker.step(silhouettes[0])]
+        tracker.likelihood = baseline
+        start = time.perf_counter()
+        results += [tracker.step(s) for s in silhouettes[1:]]
+        baseline_fps = max(baseline_fps, (len(silhouettes) - 1) / (time.perf_counter() - start))
+    tracker.likelihood = fast
+    baseline_poses = np.array([r.pose for r in results])
+
+    obs = Observation.from_silhouette(silhouettes[1], camera, working_width=SETTINGS.working_width,
+                                      open_size=SETTINGS.opening, margin=tracker.current_margin)
+    particles = tracker.poses(tracker.root, tracker.heading, tracker.coefficients)
+    difference = np.abs(fast(particles, obs) - baseline(particles, obs)).max()
+    if not difference <= COST_TOLERANCE:
+        raise SystemExit(f"bench: the one-pose baseline's cost differs from the batched likelihood's by {difference:.3g}")
+    likelihood_us = microseconds_per_pose(lambda: fast(particles, obs), particles, 50)
+    baseline_us = microseconds_per_pose(lambda: baseline(particles, obs), particles, 1)
+    single_us = microseconds_per_pose(lambda: [fast(p[None], obs) for p in particles], particles, 1)
     return {
         "size": f"{size[0]}x{size[1]}", "layers": N_LAYERS, "particles": N_PARTICLES,
-        "fps": round(fps, 1), "cpu_fps": round(cpu_fps, 1), "baseline_fps": round(baseline_fps, 2), "ratio": round(fps / baseline_fps, 1),
-        "init_s": round(init_s, 2), "likelihood_us": round(likelihood_us, 2), "reference_us": round(reference_us, 1),
-        "single_us": round(single_us, 1),
-        "mpjpe_mm": round(float(error), 1), "frames": len(silhouettes), "baseline_frames": BASELINE_FRAMES,
+        "fps": round(fps, 1), "cpu_fps": round(cpu_fps, 1), "baseline_fps": round(baseline_fps, 2),
+        "ratio": round(fps / baseline_fps, 1), "init_s": round(init_s, 2),
+        "likelihood_us": round(likelihood_us, 2), "baseline_us": round(baseline_us, 1), "single_us": round(single_us, 1),
+        "cost_difference": float(difference), "same_track": bool(np.array_equal(poses, baseline_poses)),
+        "mpjpe_mm": round(float(error), 1), "frames": len(silhouettes),
     }
 
 
@@ -217,7 +246,7 @@ def main() -> None:
         "parameters": {
             "motion": "synthesize('handshake', takes=4, seed=0): train takes 0-2, track take 3 person A",
             "pca_components": int(pca.n_components_), "hmm_states": N_STATES, "stature_m": round(stature, 3),
-            "working_width": 160, "survival_rate": 0.5, "seed": SEED,
+            "tracker_settings": asdict(SETTINGS), "repeats": REPEATS, "seed": SEED,
             "load_average_1min": round(os.getloadavg()[0], 2),
             "cpu_count": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version(),
             "numpy": np.__version__,

@@ -32,7 +32,7 @@ def scene(camera):
     return pose, bm.Observation.from_silhouette(project_silhouette(pose, camera, STATURE), camera)
 
 
-def test_vectorised_cost_equals_the_per_cone_reference(scene):
+def test_vectorised_cost_equals_the_one_pose_reference(scene):
     pose, obs = scene
     body = bm.ConeBodyModel(STATURE)
     rng = np.random.default_rng(0)
@@ -42,11 +42,11 @@ def test_vectorised_cost_equals_the_per_cone_reference(scene):
     likelihood = bm.Likelihood(body)
     terms = likelihood.terms(poses, obs)
     reference = np.array([bm.cost_reference(p, obs, body) for p in poses])
-    np.testing.assert_allclose(terms.total, reference, atol=1e-6)
+    np.testing.assert_allclose(terms.total, reference, rtol=0, atol=1e-9)
     assert bm.cost(poses, obs, body) == pytest.approx(terms.total, abs=1e-12)
     assert len(np.unique(np.round(reference, 6))) > 30  # the poses really differ
     # Without the far pose every point lies on the padded maps: the path without clamping.
-    np.testing.assert_allclose(likelihood(np.delete(poses, 1, axis=0), obs), np.delete(reference, 1), atol=1e-6)
+    np.testing.assert_allclose(likelihood(np.delete(poses, 1, axis=0), obs), np.delete(reference, 1), rtol=0, atol=1e-9)
 
 
 def test_the_true_pose_costs_least(scene):
@@ -151,7 +151,7 @@ def test_vectorised_cost_equals_the_reference_with_a_margin(scene, camera):
     body = bm.ConeBodyModel(STATURE)
     poses = pose[None] + np.random.default_rng(1).normal(0.0, 0.05, (20, 14, 3))
     reference = np.array([bm.cost_reference(p, obs, body) for p in poses])
-    np.testing.assert_allclose(bm.cost(poses, obs, body), reference, atol=1e-6)
+    np.testing.assert_allclose(bm.cost(poses, obs, body), reference, rtol=0, atol=1e-9)
     plain = bm.Observation.from_silhouette(project_silhouette(pose, camera, STATURE), camera)
     assert not np.allclose(bm.cost(poses, plain, body), reference, atol=1e-3)
 

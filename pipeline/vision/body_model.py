@@ -37,7 +37,8 @@ Everything that depends only on the frame (downscaling, the two distance transfo
 coverage cells, the bounding box) is computed once per frame in :class:`Observation`;
 :class:`Likelihood` then evaluates all particles with a fixed number of array operations and
 no Python loop over particles or segments. :func:`cost_reference` computes the same cost for
-one pose the straightforward way (a loop over cones), for tests and as the speed baseline.
+one pose in plain numpy (vectorised over cones and points, not over poses), for tests and as
+the per-particle speed baseline.
 
 Units: poses in metres (world frame, y up); pixel coordinates follow OpenCV (x right, y
 down, the pixel in row ``i``, column ``j`` centred at ``(j, i)``).
@@ -621,53 +622,39 @@ def cost(poses: np.ndarray, obs: Observation, body: ConeBodyModel) -> np.ndarray
 
 
 def cost_reference(pose: np.ndarray, obs: Observation, body: ConeBodyModel) -> float:
-    """The cost of ONE pose ``(14, 3)``, computed the straightforward way: loops over cones and vertices.
+    """The cost of ONE pose ``(14, 3)``: plain numpy, vectorised over cones and sample points.
 
-    Same sample points, same lookups, same value as :class:`Likelihood` (to rounding); the
-    test oracle and the per-particle baseline of ``bench/apf.py``.
+    What one would write for a tracker that weighs its particles one at a time: project the
+    14 vertices, build the 16 cones, place every sample point with one product, look the
+    points up, count the covered cells with ``np.unique``. Same sample points and the same
+    value as :class:`Likelihood` (to about 1e-12); the test oracle and the per-particle
+    baseline of ``bench/apf.py``.
     """
     if obs.empty:
         return float(_nothing(1, body.weights).total[0])
-    pose = np.asarray(pose, dtype=float)
     cam = obs.camera
-    outside, edges, cell_id = obs.outside_cost.ravel(), obs.edge_cost.ravel(), obs.cell_id.ravel()
-    uv, depth = [], []
-    for vertex in pose:
-        (u, v), z = _project(vertex, cam)
-        uv.append((u, v))
-        depth.append(z)
+    uv, depth = _project(np.asarray(pose, dtype=float), cam)  # (2, 14), (14,)
+    start = uv[:, skeleton.SEGMENT_START]  # (2, 16)
+    axis = uv[:, skeleton.SEGMENT_END] - start
+    length = np.sqrt(axis[0] * axis[0] + axis[1] * axis[1])
+    normal = np.stack([-axis[1], axis[0]]) / np.maximum(length, 1e-9)
+    w0 = cam.fx * body.radii[:, 0] / depth[skeleton.SEGMENT_START] + obs.margin
+    w1 = cam.fx * body.radii[:, 1] / depth[skeleton.SEGMENT_END] + obs.margin
+    # A point (u, v) of a cone is a + u·d + v(1 - u)·w0·n + vu·w1·n, in the padded maps' pixels.
+    basis = np.stack([start + (0.5 + PAD), axis, w0 * normal, w1 * normal], axis=-1)  # (2, 16, 4)
+    rows, cols = obs.outside_cost.shape
 
-    inside_sum, edge_sum, hit_cells = 0.0, 0.0, set()
-    for k, segment in enumerate(skeleton.SEGMENTS):
-        a, b = np.array(uv[segment.start]), np.array(uv[segment.end])
-        d = b - a
-        length = np.sqrt(d[0] * d[0] + d[1] * d[1])
-        normal = np.array([-d[1], d[0]]) / max(length, 1e-9)
-        w0 = cam.fx * body.radii[k, 0] / depth[segment.start] + obs.margin
-        w1 = cam.fx * body.radii[k, 1] / depth[segment.end] + obs.margin
-        grids = [(body.u_interior.ravel(), body.v_interior.ravel(), False)]
-        if k in body.outline_index:
-            grids.append((body.u_outline.ravel(), body.v_outline.ravel(), True))
-        for u, v, is_outline in grids:
-            across = v * (w0 + u * (w1 - w0))
-            x = a[0] + u * d[0] + across * normal[0]
-            y = a[1] + u * d[1] + across * normal[1]
-            pixels = _pixel_index(x, y, obs.outside_cost.shape)
-            if is_outline:
-                edge_sum += edges[pixels].sum()
-            else:
-                inside_sum += outside[pixels].sum()
-                hit_cells.update(int(c) for c in cell_id[pixels] if c < obs.n_cells)
+    def pixels(cone_basis, weights):
+        points = cone_basis @ weights  # (2, cones, points per cone)
+        x = np.clip(points[0].ravel(), 0.0, cols - 1.0).astype(np.intp)
+        y = np.clip(points[1].ravel(), 0.0, rows - 1.0).astype(np.intp)
+        return y * cols + x
 
-    left = top = np.inf
-    right = bottom = -np.inf
-    for (u, v), z, r in zip(uv, depth, body.vertex_radii):
-        reach = cam.fx * r / z + obs.margin
-        left, top = min(left, u - reach), min(top, v - reach)
-        right, bottom = max(right, u + reach), max(bottom, v + reach)
-    extent = _extent_cost(np.array([left, top, right, bottom]), obs)
-
-    inside = inside_sum / body.n_interior
-    coverage = len(hit_cells) / obs.n_cells
-    edge = edge_sum / body.n_outline
+    interior = pixels(basis, body._interior_weights)
+    outline = pixels(basis[:, body.outline_index], body._outline_weights)
+    inside = obs.outside_cost.ravel()[interior].mean()
+    cells = obs.cell_id.ravel()[interior]
+    coverage = np.unique(cells[cells < obs.n_cells]).size / obs.n_cells
+    edge = obs.edge_cost.ravel()[outline].mean()
+    extent = _extent_cost(body._extents(uv[:, None], depth[None], cam, obs.margin)[0], obs)
     return float(_combine(inside, coverage, edge, extent, body.weights))
