@@ -1,4 +1,5 @@
-"""Shared fixtures: where the real data lives, and a skip with a clear reason when it is absent."""
+"""Shared fixtures: where the real data lives (a skip with a clear reason when it is absent, a failure
+under ``VFRIEND_CI=1``: see ``needs.py``)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
 import pytest
+from needs import CI, missing
 
 REPO = Path(__file__).resolve().parents[1]
 #: The real data: ``../shared/data`` beside the checkout (present for every developer session and CI).
@@ -18,7 +20,21 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    """Path to ``../shared/data``; tests that need it are skipped, saying so, when it is missing."""
+    """Path to ``../shared/data``; tests that need it are skipped, saying so, when it is missing
+    (they fail under ``VFRIEND_CI=1``)."""
     if not SHARED_DATA.is_dir():
-        pytest.skip(f"needs the real data folder {SHARED_DATA} (../shared/data beside the checkout)")
+        missing(f"the real data folder {SHARED_DATA} (../shared/data beside the checkout)")
     return SHARED_DATA
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Under ``VFRIEND_CI=1`` a run that collected no tests, or skipped any, fails (exit status 1)."""
+    if not CI:
+        return
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    skipped = len(reporter.stats.get("skipped", [])) if reporter is not None else 0
+    if session.testscollected == 0 or skipped:
+        if reporter is not None:
+            reporter.write_line(f"VFRIEND_CI=1: {session.testscollected} tests collected, {skipped} skipped "
+                                "(see the skip reasons above); CI runs every test, so this run fails", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

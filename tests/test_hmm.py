@@ -5,13 +5,12 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import multivariate_normal
+from needs import dev_module
 
 from pipeline.errors import InputError
 from pipeline.models import hmm as hmm_module
 from pipeline.models.hmm import GaussianHMM, floor_covariances, select_n_states
 from pipeline.models.hmm_inference import forward_backward
-
-hmmlearn_hmm = pytest.importorskip("hmmlearn.hmm", reason="hmmlearn is the dev-only reference implementation")
 
 
 def known_model(covariance_type="full", n_states=4, n_dims=3, spread=4.0, seed=0) -> GaussianHMM:
@@ -36,6 +35,7 @@ def random_walk(n=500, d=3, seed=0):
 
 def reference(model: GaussianHMM, n_iter=1):
     """hmmlearn's GaussianHMM with the same parameters and neutral priors."""
+    hmmlearn_hmm = dev_module("hmmlearn.hmm")  # the dev-only reference implementation
     ref = hmmlearn_hmm.GaussianHMM(
         n_components=model.n_states, covariance_type=model.covariance_type, n_iter=n_iter, tol=-np.inf,
         init_params="", params="stmc", covars_prior=0.0, min_covar=0.0,

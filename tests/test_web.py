@@ -18,6 +18,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from needs import dev_module, missing
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 pytestmark = pytest.mark.slow
@@ -81,8 +82,8 @@ def video(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def browser():
     if not Path(CHROMIUM).exists():
-        pytest.skip("needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
-    playwright = pytest.importorskip("playwright.sync_api")
+        missing(f"Debian's chromium at {CHROMIUM} (apt-get install chromium)")
+    playwright = dev_module("playwright.sync_api")
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(
             executable_path=CHROMIUM, headless=True,
