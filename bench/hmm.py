@@ -2,7 +2,9 @@
 
 Both fit the same data from the same initial parameters (ours, ``init="random"``, copied
 into hmmlearn) for a fixed number of EM iterations with neutral priors, so they compute the
-same thing; the log-likelihoods after fitting are printed next to the times to show it.
+same thing; the log-likelihoods after fitting are printed next to the times, and the script
+exits with status 1 when ours and either of hmmlearn's differ by more than
+``LOGLIK_TOLERANCE`` (relative).
 With 30 full-covariance states in 10 dimensions some states soon own too few frames for a
 full-rank covariance, so hmmlearn is given the same covariance floor as ours (eigenvalues
 clipped after its M-step; ~0.1 ms an iteration) — without it hmmlearn's covariances collapse
@@ -10,9 +12,10 @@ and its likelihood goes down, so the two would no longer compute the same thing.
 Time per iteration is the best of ``REPEATS`` timed fits (each ``N_ITER`` iterations,
 ``time.perf_counter``) after one warm-up fit.
 
-Prints ONE JSON object: ``{"cases": [...], "parameters": {...}}``; ``ratio`` is ours /
-hmmlearn (default ``implementation="log"``, C forward–backward); hmmlearn's
-``implementation="scaling"`` is timed too, for reference.
+Prints ONE JSON object: ``{"cases": [...], "parameters": {...}}``. ``ratio`` is our time /
+hmmlearn's with ``implementation="scaling"`` (its scaled forward–backward in C: like for
+like with our scaled recursion); ``ratio_log`` is against its default
+``implementation="log"`` (log-space forward–backward, slower).
 
 Run: ``.venv/bin/python bench/hmm.py``
 """
@@ -46,6 +49,8 @@ N_DIMS = 10
 N_ITER = 10
 REPEATS = 3
 SEED = 0
+#: Largest relative difference allowed between our log-likelihood and hmmlearn's after fitting.
+LOGLIK_TOLERANCE = 1e-6
 #: (total frames, number of equal-length sequences)
 CASES = ((600, 1), (6000, 1), (6000, 10))
 
@@ -106,24 +111,33 @@ def run_case(n_frames: int, n_sequences: int, rng: np.random.Generator) -> dict:
         return model.fit(X, lengths)
 
     ours_s = best_time_per_iter(ours_fit)
-    ref_s = best_time_per_iter(lambda: reference_fit("log"))
     scaling_s = best_time_per_iter(lambda: reference_fit("scaling"))
-    ours_model, ref_model = ours_fit(), reference_fit("log")
+    log_s = best_time_per_iter(lambda: reference_fit("log"))
+    ours_loglik = ours_fit().score(X, lengths)
     return {
         "frames": n_frames,
         "dims": N_DIMS,
         "states": N_STATES,
         "sequences": n_sequences,
         "ours_s_per_iter": ours_s,
-        "hmmlearn_s_per_iter": ref_s,
-        "ratio": ours_s / ref_s,
         "hmmlearn_scaling_s_per_iter": scaling_s,
-        "ours_loglik": ours_model.score(X, lengths),
-        "hmmlearn_loglik": float(ref_model.score(X, lengths)),
+        "hmmlearn_log_s_per_iter": log_s,
+        "ratio": ours_s / scaling_s,
+        "ratio_log": ours_s / log_s,
+        "ours_loglik": ours_loglik,
+        "hmmlearn_scaling_loglik": float(reference_fit("scaling").score(X, lengths)),
+        "hmmlearn_log_loglik": float(reference_fit("log").score(X, lengths)),
     }
 
 
-def main() -> None:
+def loglik_mismatches(cases: list[dict]) -> list[str]:
+    """Cases whose hmmlearn log-likelihood differs from ours by more than ``LOGLIK_TOLERANCE`` relative."""
+    return [f"{case['frames']} frames / {case['sequences']} sequences, {key}: {case[key]} vs ours {case['ours_loglik']}"
+            for case in cases for key in ("hmmlearn_scaling_loglik", "hmmlearn_log_loglik")
+            if not abs(case[key] - case["ours_loglik"]) <= LOGLIK_TOLERANCE * abs(case["ours_loglik"])]
+
+
+def main() -> int:
     rng = np.random.default_rng(SEED)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # hmmlearn's convergence-monitor chatter
@@ -133,10 +147,15 @@ def main() -> None:
         "init": "ours random init copied into hmmlearn", "hmmlearn_priors": "neutral (covars_prior=0)", "covariance_floor": COVARIANCE_FLOOR,
         "hmmlearn_floor": "ours (eigenvalue clip) applied after its M-step",
         "timing": "best of repeats, seconds per EM iteration",
-        "blas_threads": os.environ["OPENBLAS_NUM_THREADS"],
+        "blas_threads": os.environ["OPENBLAS_NUM_THREADS"], "loglik_tolerance": LOGLIK_TOLERANCE,
     }
-    print(json.dumps({"cases": cases, "parameters": parameters}))
+    mismatches = loglik_mismatches(cases)
+    print(json.dumps({"cases": cases, "parameters": parameters, "logliks_agree": not mismatches}))
+    if mismatches:
+        print("bench: the fits differ: " + "; ".join(mismatches), file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
