@@ -219,14 +219,15 @@ def test_a_foot_supports_the_body_and_planted_feet_do_not_slide(corpus, action):
             standing = skeleton.ANKLE_HEIGHT * stature
             assert (ankles[..., 1].min(axis=1) - standing < 0.02).all()  # always a foot on the ground
             assert ankles[..., 1].min() > standing - 0.005  # never through the floor
-            assert evaluate.foot_skating(positions, FPS)["max_slide_mm"] < 20.0
+            # Measured: at most 0.45 mm over seeds 0-9 and 0.56 mm over seeds 0-299 (push; docs/synth.md).
+            assert evaluate.foot_skating(positions, FPS)["max_slide_mm"] < 0.7
             for k in range(2):
                 planted = evaluate.planted_mask(ankles[:, k], standing, FPS)
                 runs = np.split(np.arange(len(planted)), np.flatnonzero(np.diff(planted.astype(int))) + 1)
                 for run in runs:
                     if planted[run[0]]:
                         drift = np.linalg.norm(ankles[run, k][:, [0, 2]] - ankles[run[0], k, [0, 2]], axis=-1)
-                        assert drift.max() < 0.02
+                        assert drift.max() < 0.0006  # measured: at most 0.39 mm over seeds 0-299
 
 
 @pytest.mark.parametrize("action", synth.ACTIONS)
