@@ -83,9 +83,10 @@ def test_track_writes_poses(model_file, clip, tmp_path, capsys):
     assert np.isfinite(arrays["poses"][EMPTY:]).all() and (arrays["states"][EMPTY:] >= 0).all()
     camera = Camera.from_dict(json.loads(str(arrays["camera"])))
     assert (camera.width, camera.height) == SIZE and np.allclose(camera.rotation, take.camera.rotation)
-    # Even a 2 x 32 tracker keeps to the person: within 35 cm per joint, the root within 30 cm.
+    # Even a 2 x 32 tracker keeps to the person. Measured: 51 mm per joint, the root 37 mm (tracker
+    # seeds 0-7: 51-98 and 37-86 mm); the bounds are 1.5x the worst seed.
     errors = tracking_errors(arrays["poses"][EMPTY:], take.poses)
-    assert errors["mpjpe_mm"] < 350 and errors["root_error_mm"] < 300
+    assert errors["mpjpe_mm"] < 150 and errors["root_error_mm"] < 130
 
     loaded = TrackedSequence.load(out)
     assert loaded.frames == n and loaded.tracked.sum() == FRAMES and loaded.seconds > 0
@@ -146,7 +147,8 @@ def test_eval_tracking_json(model_file, clip, capsys):
     assert result["frames"] == FRAMES and result["tracked_frames"] == FRAMES
     assert result["layers"] == 2 and result["particles"] == 32 and result["size"] == "320x240"
     assert result["person"] == "A" and result["fps"] > 0
-    assert 0 < result["mpjpe_mm"] < 350 and 0 < result["root_error_mm"] < 300 and 0 <= result["pck_150mm"] <= 1
+    # Measured: 59 mm, root 50 mm, PCK 0.94 (seeds 0-7: 51-104 mm, 38-97 mm, 0.80-1.00); 1.5x the worst seed.
+    assert 0 < result["mpjpe_mm"] < 150 and 0 < result["root_error_mm"] < 130 and 0.55 < result["pck_150mm"] <= 1
     assert result["silhouette_f1"] > 0.9  # the background subtraction found the rendered person
 
 
@@ -381,9 +383,10 @@ def test_eval_tracking_on_the_cmu_march(shared_data, tmp_path, capsys):
     assert main(["eval", "tracking", "--model", str(model), "--motion", a_file, b_file, "--json"]) == 0
     result = json_line(capsys)
     assert result["person"] == "B" and result["frames"] == 61 and result["tracked_frames"] == 61
-    # Sane, not the 100 mm target, which this model does not reach (measured 150-220 mm
-    # over tracker seeds; see docs/tracking-eval.md).
-    assert 0 < result["mpjpe_mm"] < 300 and result["pck_150mm"] > 0.3 and result["root_error_mm"] < 250
+    # Not the 100 mm target, which this model does not reach: measured 173 mm, PCK 0.49, root
+    # 111 mm (tracker seeds 0-8: 171-226 mm, 0.42-0.55, 99-138 mm; docs/tracking-eval.md); the
+    # bounds are 1.5x this run's figures.
+    assert 0 < result["mpjpe_mm"] < 260 and result["pck_150mm"] > 0.33 and result["root_error_mm"] < 170
 
 
 @pytest.mark.slow
@@ -392,7 +395,8 @@ def test_real_video_calibrates_and_tracks(shared_data, model_file, tmp_path, cap
     camera = tmp_path / "camera.json"
     assert main(["calibrate", str(video), "--out", str(camera)]) == 0
     report = json_line(capsys)
-    assert 1.2 < report["height_m"] < 3.5 and 0 < report["pitch_deg"] < 45 and report["frames_used"] > 100
+    # docs/tracking-eval.md: 2.19 +- 0.22 m up, pitched 29.5 +- 4.9 deg down (the fit's standard errors); within 1.5x that.
+    assert abs(report["height_m"] - 2.19) < 0.33 and abs(report["pitch_deg"] - 29.0) < 7.5 and report["frames_used"] > 100
     out = tmp_path / "poses.npz"
     assert main(["track", str(video), "--model", str(model_file), "--camera", str(camera), "--max-frames", "120",
                  "--out", str(out)]) == 0
