@@ -269,10 +269,13 @@ def test_diagonal_covariances_and_bad_models(models, camera):
     pca, hmm = models
     diagonal = SimpleNamespace(startprob_=hmm.startprob_, transmat_=hmm.transmat_, means_=hmm.means_,
                                covars_=np.diagonal(hmm.covars_, axis1=1, axis2=2).copy())
-    _, silhouettes = render(walk_in_place(2), (0.0, 0.0), 0.6, camera)
-    tracker = AnnealedParticleFilter(pca, diagonal, camera, STATURE, TrackerSettings(n_layers=2, n_particles=32), random_state=0)
-    result = tracker.step(silhouettes[0])
-    assert np.isfinite(result.pose).all()
+    # An HMM with diagonal covariances ((K, d) variances) tracks as a full one does: measured 69 mm
+    # (full: 70 mm; tracker seeds 0-4: 65-103 mm, full 65-116 mm).
+    truth, silhouettes = render(walk_in_place(20, phase=1.3), (0.3, -0.2), 0.6, camera)
+    tracker = AnnealedParticleFilter(pca, diagonal, camera, STATURE, SMALL, random_state=0)
+    results = tracker.track(silhouettes)
+    assert per_frame_error(results, truth).mean() < 105.0
+    assert all(0 <= r.state < hmm.n_states for r in results)
 
     wrong_k = SimpleNamespace(**{**vars(diagonal), "means_": np.zeros((hmm.n_states, pca.n_components_ + 1))})
     with pytest.raises(InputError, match="hmm.means_"):

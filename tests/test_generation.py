@@ -66,6 +66,22 @@ def test_real_partners_are_recognised(result):
     assert result["overall"]["real"]["recognised"] >= 2 / 3
 
 
+def test_the_trellis_friend_beats_the_baselines(result):
+    """What generation promises, on the small fixture (measured: the trellis 113 mm, jerk ratio
+    0.93, recognised 1.0; nearest-neighbour copy 135 mm and 17x the real partner's jerk, state
+    means 126 mm, mean pose 132 mm): the friend is closer to the real partner than every
+    baseline, moves about as smoothly as the real partner, online within 1.5x of offline, and is
+    recognised as the action it answers."""
+    methods = result["overall"]["methods"]
+    viterbi = methods["trellis_viterbi"]
+    for baseline in ("nearest_neighbour", "state_mean", "mean_pose"):
+        assert viterbi["mpjpe_mm"] < methods[baseline]["mpjpe_mm"]
+    assert viterbi["mpjpe_mm"] < 170
+    assert 0.6 < viterbi["jerk_ratio"] < 1.5 and methods["nearest_neighbour"]["jerk_ratio"] > 5
+    assert methods["online_viterbi"]["mpjpe_mm"] < 1.5 * viterbi["mpjpe_mm"]
+    assert viterbi["recognised"] == 1.0
+
+
 def test_trellis_beats_a_random_partner(train, test):
     """The trellis's friend is far closer to the real partner than random training frames."""
     models = train_models(train, n_states=4, parameters=FAST)

@@ -157,7 +157,16 @@ def test_eval_generation_folds_on_synthesised_data(capsys):
                  "--states", "4", "--json"]) == 0
     result = json_line(capsys)
     assert len(result["folds"]) == 4 and result["overall"]["takes"] == 8
-    assert result["overall"]["real"]["recognised"] is not None
+    assert all(fold["takes"] == 2 for fold in result["folds"])  # a handshake and a push held out each time
+    # What generation promises, over the held-out takes (measured: real partners recognised 0.875;
+    # the trellis 128 mm and recognised 1.0, against 157-162 mm for the baselines).
+    overall, methods = result["overall"], result["overall"]["methods"]
+    viterbi = methods["trellis_viterbi"]
+    assert overall["real"]["recognised"] >= 0.75
+    assert viterbi["recognised"] >= overall["real"]["recognised"]
+    assert viterbi["mpjpe_mm"] < 190
+    for baseline in ("nearest_neighbour", "state_mean", "mean_pose"):
+        assert viterbi["mpjpe_mm"] < methods[baseline]["mpjpe_mm"]
 
 
 @pytest.mark.slow

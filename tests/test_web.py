@@ -9,6 +9,7 @@ the test's temporary folder).
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -105,8 +106,6 @@ def screenshots(tmp_path) -> Path:
 
 def test_javascript_body_matches_the_python_body():
     """The page draws the same 16 segments as pipeline/skeleton.py."""
-    import re
-
     from pipeline import skeleton
 
     source = (Path(__file__).parents[1] / "service" / "static" / "view3d.js").read_text()
@@ -181,6 +180,13 @@ def test_a_rejected_upload_shows_the_service_message(server, browser, tmp_path, 
     page.close()
 
 
+def _live_label(text: str) -> tuple[int, int]:
+    """The frame number and the dropped count of the live mode's frame label."""
+    match = re.fullmatch(r"live frame (\d+): (?:tracking|no one in view) \(dropped (\d+)\)", text)
+    assert match, text
+    return int(match[1]), int(match[2])
+
+
 def test_live_mode_sends_webcam_frames_and_gets_answers(server, browser, screenshots):
     page = browser.new_page()
     errors = []
@@ -188,10 +194,17 @@ def test_live_mode_sends_webcam_frames_and_gets_answers(server, browser, screens
     page.goto(server)
     page.wait_for_function("document.querySelectorAll('#model option').length >= 3", timeout=20_000)
     page.click("#live-toggle")
-    # the server answers every frame it processes: first while it learns the background
-    page.wait_for_function("document.getElementById('frame-label').textContent.startsWith('live frame')", timeout=60_000)
-    first = page.inner_text("#frame-label")
-    page.wait_for_function(f"document.getElementById('frame-label').textContent !== {first!r}", timeout=30_000)
+    # The server answers every frame it processes, in order: first while it learns the background
+    # (the first 15 frames), then through the tracker and the trellis, counting what it dropped.
+    label = "document.getElementById('frame-label').textContent"
+    page.wait_for_function(f"{label}.startsWith('live frame')", timeout=60_000)
+    assert page.inner_text("#frame-label").endswith(": learning the background (dropped 0)")
+    answered = r"/^live frame (\d+): (tracking|no one in view) \(dropped (\d+)\)$/"
+    page.wait_for_function(f"{answered}.test({label})", timeout=60_000)
+    first = _live_label(page.inner_text("#frame-label"))
+    page.wait_for_function(f"{answered}.test({label}) && {label} !== {page.inner_text('#frame-label')!r}", timeout=30_000)
+    later = _live_label(page.inner_text("#frame-label"))
+    assert first[0] >= 14 and later[0] > first[0] and later[1] >= first[1] >= 0
     page.screenshot(path=str(screenshots / "viewer-live.png"))
     page.click("#live-toggle")  # stop
     assert not errors, errors
