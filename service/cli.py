@@ -215,9 +215,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--smooth", type=_non_negative_int, default=12, metavar="N",
                    help="stream the person with root and heading smoothed over N frames before and min(N, lag) after (default 12; 0: off)")
     p.add_argument("--estimate-size", action="store_true", help="the tracker estimates the person's size (default: the model's)")
+    p.add_argument("--seed", type=int, default=0, help="the tracker's random seed (default 0)")
     p.add_argument("--out", required=True)
     p = _command(sub, "demo", "service.commands.run:demo", "the main job on the built-in synthesiser")
     p.add_argument("--action", choices=("handshake", "push", "pull"), default="handshake")
+    p.add_argument("--seed", type=int, default=0, help="the tracker's random seed (default 0; the video and the model stay the same)")
     p.add_argument("--out", default="demo-output")
     p = _command(sub, "serve", "service.commands.serve:serve", "start the HTTP/WebSocket service")
     p.add_argument("--host", default="127.0.0.1")

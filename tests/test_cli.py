@@ -21,3 +21,9 @@ def test_bad_arguments_exit_with_usage():
 def test_console_script_runs():
     out = subprocess.run([sys.executable, "-m", "service.cli", "--help"], capture_output=True, text=True, check=True)
     assert "vfriend" in out.stdout
+
+
+def test_demo_and_run_take_the_tracker_seed():
+    parser = build_parser()
+    assert parser.parse_args(["demo"]).seed == 0 and parser.parse_args(["demo", "--seed", "2"]).seed == 2
+    assert parser.parse_args(["run", "v.mp4", "--model", "m.npz", "--out", "o", "--seed", "1"]).seed == 1

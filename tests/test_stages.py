@@ -162,6 +162,23 @@ def test_vfriend_run_streams_the_smoothed_person_and_the_friend_beside_them(bund
     assert np.abs(friend - (raw_friend + _root_shift(raw, smoothed))).max() < 3e-4
 
 
+def test_vfriend_run_seeds_the_tracker(bundle, clip, tmp_path, capsys):
+    from service.cli import main
+
+    model = tmp_path / "model.npz"
+    bundle.save(model)
+    common = ["run", str(clip["video"]), "--model", str(model), "--camera", clip["camera"], "--background-clip",
+              str(clip["empty"]), "--layers", "2", "--particles", "32", "--lag", "6", "--smooth", "0"]
+    tracks = {}
+    for name, extra in (("default", []), ("seed0", ["--seed", "0"]), ("seed1", ["--seed", "1"])):
+        assert main([*common, *extra, "--out", str(tmp_path / name)]) == 0
+        records, _ = read_pose_stream(tmp_path / name / "poses.msgpack")
+        tracks[name] = np.array([r["a_pose"] for r in records], float)
+    capsys.readouterr()
+    assert np.array_equal(tracks["default"], tracks["seed0"])  # the default is seed 0
+    assert not np.allclose(tracks["seed1"], tracks["seed0"])
+
+
 def test_a_slow_sink_keeps_ingest_bounded(bundle, clip, tmp_path, monkeypatch):
     """Back-pressure: with a sink 20× slower than the rest, ingest never runs far ahead."""
     ahead = []

@@ -55,7 +55,7 @@ def run(args) -> int:
     options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera,
                               background_frames=args.background_frames, background_clip=args.background_clip,
                               max_frames=args.max_frames, overlay_skeleton=args.overlay_skeleton,
-                              smooth_frames=args.smooth, estimate_size=args.estimate_size)
+                              smooth_frames=args.smooth, estimate_size=args.estimate_size, seed=args.seed)
     bar = ProgressBar(min(info.frames, args.max_frames or info.frames))
     try:
         summary = asyncio.run(run_pipeline(args.video, bundle, args.out, options, progress=bar))
@@ -84,7 +84,7 @@ def demo(args) -> int:
     test = scenario.take
 
     say("3/4 running the pipeline: background subtraction → tracker → trellis → renderer ...")
-    options = PipelineOptions(camera=str(scenario.camera), background_clip=str(scenario.background_clip))
+    options = PipelineOptions(camera=str(scenario.camera), background_clip=str(scenario.background_clip), seed=args.seed)
     bar = ProgressBar(test.frames)
     try:
         summary = asyncio.run(run_pipeline(scenario.video, bundle, out, options, progress=bar))
@@ -106,7 +106,7 @@ def demo(args) -> int:
         "tracked_fraction": round(len(tracked) / len(records), 3),
     }
     summary.update(
-        action=args.action, quality=quality, train_seconds=round(trained_s, 1),
+        action=args.action, tracker_seed=args.seed, quality=quality, train_seconds=round(trained_s, 1),
         total_seconds=round(time.perf_counter() - started, 1),
         outputs={name: str(out / name) for name in ("friend.mp4", "friend.webm", "poses.msgpack", "input.mp4", "model.npz", "summary.json")},
     )
