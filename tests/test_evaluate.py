@@ -55,3 +55,14 @@ def test_hand_distance_and_contact_frame():
     b[3, skeleton.INDEX["right_wrist"]] = a[3, skeleton.INDEX["left_wrist"]] + [0.02, 0, 0]
     assert evaluate.contact_frame(a, b, skeleton.JOINTS) == 3
     assert evaluate.hand_distance(a, b, skeleton.JOINTS)[3] == pytest.approx(0.02)
+
+
+def test_facing_shares_against_the_line_of_sight():
+    camera = np.array([0.0, 1.5, 4.5])  # the person at the origin is seen looking along -z
+    headings = np.array([np.pi / 2, np.pi / 2 + 0.5, -np.pi / 2, 0.0, np.pi, np.nan])  # 0 faces +x
+    roots = np.zeros((6, 2))
+    shares = evaluate.facing_shares(roots, headings, camera)
+    assert shares == {"frames": 5, "away": 0.4, "camera": 0.2, "sideways": 0.4}
+    # Seen from the side (camera on +x), facing -z is sideways and facing -x is away.
+    assert evaluate.facing_shares(roots[:2], np.array([np.pi / 2, np.pi]), [5.0, 1.5, 0.0])["away"] == 0.5
+    assert evaluate.facing_shares(roots[:1], np.array([np.nan]), camera)["away"] is None

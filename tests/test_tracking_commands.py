@@ -69,6 +69,8 @@ def test_track_writes_poses(model_file, clip, tmp_path, capsys):
     summary = json_line(capsys)
     assert summary["frames"] == EMPTY + FRAMES and summary["tracked_frames"] == FRAMES
     assert summary["fps"] == 30.0 and 0.0 < summary["mean_confidence"] <= 1.0 and summary["out"] == str(out)
+    facing = summary["facing"]  # the rendered person A of a handshake faces across the view
+    assert facing["frames"] == FRAMES and facing["away"] + facing["camera"] + facing["sideways"] == pytest.approx(1.0)
 
     with np.load(out, allow_pickle=False) as npz:
         arrays = {key: npz[key] for key in npz.files}

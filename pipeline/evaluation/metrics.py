@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import skeleton
+from .. import body_frame, skeleton
 
 
 def mpjpe(predicted: np.ndarray, truth: np.ndarray) -> float:
@@ -102,3 +102,26 @@ def hand_distance(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...]) -> np.n
 def contact_frame(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...]) -> int:
     """Frame of contact: where the hands of the two people come closest."""
     return int(np.argmin(hand_distance(a, b, joints)))
+
+
+def facing_shares(roots: np.ndarray, headings: np.ndarray, camera_position: np.ndarray,
+                  within: float = np.pi / 4) -> dict:
+    """Which way a tracked person faces, seen from the camera: fractions of the frames with someone.
+
+    ``roots`` ``(T, 2)`` floor positions ``(x, z)`` and ``headings`` ``(T,)`` radians about +y
+    (0 faces +x; NaN where no one), ``camera_position`` ``(3,)`` world metres. A frame faces
+    ``"away"`` when the person's facing direction is within ``within`` radians of the camera's
+    line of sight to them (the back to the camera), ``"camera"`` when it is within ``within``
+    of the opposite, else ``"sideways"``; ``"frames"`` counts the frames with someone. The
+    shares are None when no frame has someone.
+    """
+    roots, headings = np.asarray(roots, dtype=float), np.asarray(headings, dtype=float)
+    present = np.isfinite(headings) & np.isfinite(roots).all(axis=1)
+    sight = roots[present] - np.asarray(camera_position, dtype=float)[[0, 2]]
+    # The heading of a person facing along the line of sight: forward is (cos h, 0, -sin h).
+    off = np.abs(body_frame.wrap_angle(headings[present] - np.arctan2(-sight[:, 1], sight[:, 0])))
+    n = int(present.sum())
+    if n == 0:
+        return {"frames": 0, "away": None, "camera": None, "sideways": None}
+    away, camera = float(np.mean(off <= within)), float(np.mean(off >= np.pi - within))
+    return {"frames": n, "away": round(away, 3), "camera": round(camera, 3), "sideways": round(1.0 - away - camera, 3)}

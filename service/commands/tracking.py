@@ -2,7 +2,9 @@
 
 - ``track``: background subtraction and the annealed particle filter over a video, as the
   pipeline runs them, writing ``POSES.npz`` (:meth:`pipeline.stream.offline.TrackedSequence.save`)
-  and printing a one-line JSON summary.
+  and printing a one-line JSON summary, with ``facing``: the shares of the tracked frames in
+  which the person faces away from the camera, toward it or sideways
+  (:func:`pipeline.evaluation.metrics.facing_shares`).
 - ``eval tracking``: renders a motion through the default camera onto a procedural room,
   tracks it and prints its 3D error against the rendered truth
   (:func:`pipeline.evaluation.tracking.evaluate_tracking`). Synthesised motion (``synth:ACTION``) is
@@ -21,6 +23,7 @@ import cv2
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.evaluation.metrics import facing_shares
 from pipeline.evaluation.real import evaluate_real
 from pipeline.evaluation.scenario import train_demo_model
 from pipeline.evaluation.tracking import choose_motion, evaluate_tracking
@@ -76,7 +79,8 @@ def track(args) -> int:
     if args.smooth:
         result = smooth_track(result, args.smooth)
     result.save(out)
-    summary = {**result.summary(), "smooth_frames": args.smooth, "estimate_size": args.estimate_size, "out": str(out)}
+    summary = {**result.summary(), "facing": facing_shares(result.roots, result.headings, result.camera.position),
+               "smooth_frames": args.smooth, "estimate_size": args.estimate_size, "out": str(out)}
     if sheet is not None:
         summary["sheet"] = _write_sheet(args.video, result, args.sheet_frames, sheet)
     if calibration is not None:
