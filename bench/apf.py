@@ -19,7 +19,10 @@ and a 20-state HMM trained on takes 0–2. Rendering and training are not timed.
   sample points, the same sample points). Its costs are checked equal to the batched
   likelihood's (to ``COST_TOLERANCE``; the script stops otherwise), and ``same_track`` says
   whether both runs gave the same poses.
-- ``ratio``: ``fps / baseline_fps``.
+  The two alternate, run by run, so both meet the shared machine's load alike;
+  ``baseline_cpu_fps`` counts CPU time as ``cpu_fps`` does.
+- ``ratio``: ``fps / baseline_fps``; ``cpu_ratio``: ``cpu_fps / baseline_cpu_fps`` (steadier
+  when other processes share the cores).
 - ``likelihood_us``, ``baseline_us``, ``single_us``: the likelihood alone, microseconds per
   particle, for 256 particles at once, for ``cost_reference`` one pose at a time (the
   baseline's likelihood), and for the batched code called with one particle at a time.
@@ -123,19 +126,22 @@ def train_models(takes):
     return pca, hmm
 
 
-def timed_track(tracker, silhouettes):
-    """Track ``silhouettes`` ``REPEATS`` times from a reset tracker → (poses, fps, cpu_fps, init_s), the fastest run."""
-    fps, cpu_fps, init_s = 0.0, 0.0, np.inf
-    for _ in range(REPEATS):  # the same track each time (reset re-seeds); keep the fastest run
-        tracker.reset()
-        start = time.perf_counter()
-        results = [tracker.step(silhouettes[0])]
-        init_s = min(init_s, time.perf_counter() - start)
-        start, cpu = time.perf_counter(), time.process_time()
-        results += [tracker.step(s) for s in silhouettes[1:]]
-        fps = max(fps, (len(silhouettes) - 1) / (time.perf_counter() - start))
-        cpu_fps = max(cpu_fps, (len(silhouettes) - 1) / (time.process_time() - cpu))
-    return np.array([r.pose for r in results]), fps, cpu_fps, init_s
+def track_once(tracker, silhouettes, fast, likelihood):
+    """One run from a reset tracker (``reset`` re-seeds: the same track each time), the first frame
+    weighed by ``fast``, the others by ``likelihood`` → (poses, init_s, fps, cpu_fps), the rates
+    over the frames after the first."""
+    tracker.likelihood = fast
+    tracker.reset()
+    start = time.perf_counter()
+    results = [tracker.step(silhouettes[0])]
+    init_s = time.perf_counter() - start
+    tracker.likelihood = likelihood
+    start, cpu = time.perf_counter(), time.process_time()
+    results += [tracker.step(s) for s in silhouettes[1:]]
+    frames = len(silhouettes) - 1
+    fps, cpu_fps = frames / (time.perf_counter() - start), frames / (time.process_time() - cpu)
+    tracker.likelihood = fast
+    return np.array([r.pose for r in results]), init_s, fps, cpu_fps
 
 
 def microseconds_per_pose(cost, poses, repeats):
@@ -154,22 +160,21 @@ def run_case(size, pca, hmm, truth, stature):
     silhouettes = [project_silhouette(pose, camera, stature) for pose in truth]
     tracker = AnnealedParticleFilter(pca, hmm, camera, stature, SETTINGS, random_state=SEED)
     fast = tracker.likelihood
-    poses, fps, cpu_fps, init_s = timed_track(tracker, silhouettes)
-    error = np.linalg.norm(poses - truth, axis=-1).mean() * 1000
-
-    # The baseline: the first frame as the fast run (not timed in either), then one particle at a time.
     baseline = PerParticleLikelihood(fast)
-    baseline_fps = 0.0
+    # The tracker and its baseline alternate, so both meet the shared machine's load alike; the
+    # fastest of REPEATS runs of each is kept.
+    best = {"fast": (0.0, 0.0), "baseline": (0.0, 0.0)}
+    init_s = np.inf
     for _ in range(REPEATS):
-        tracker.likelihood = fast
-        tracker.reset()
-        results = [tracker.step(silhouettes[0])]
-        tracker.likelihood = baseline
-        start = time.perf_counter()
-        results += [tracker.step(s) for s in silhouettes[1:]]
-        baseline_fps = max(baseline_fps, (len(silhouettes) - 1) / (time.perf_counter() - start))
-    tracker.likelihood = fast
-    baseline_poses = np.array([r.pose for r in results])
+        for name, likelihood in (("fast", fast), ("baseline", baseline)):
+            track, first_s, fps, cpu_fps = track_once(tracker, silhouettes, fast, likelihood)
+            best[name] = (max(best[name][0], fps), max(best[name][1], cpu_fps))
+            if name == "fast":
+                poses, init_s = track, min(init_s, first_s)
+            else:
+                baseline_poses = track
+    (fps, cpu_fps), (baseline_fps, baseline_cpu_fps) = best["fast"], best["baseline"]
+    error = np.linalg.norm(poses - truth, axis=-1).mean() * 1000
 
     obs = Observation.from_silhouette(silhouettes[1], camera, working_width=SETTINGS.working_width,
                                       open_size=SETTINGS.opening, margin=tracker.current_margin)
@@ -183,7 +188,8 @@ def run_case(size, pca, hmm, truth, stature):
     return {
         "size": f"{size[0]}x{size[1]}", "layers": N_LAYERS, "particles": N_PARTICLES,
         "fps": round(fps, 1), "cpu_fps": round(cpu_fps, 1), "baseline_fps": round(baseline_fps, 2),
-        "ratio": round(fps / baseline_fps, 1), "init_s": round(init_s, 2),
+        "baseline_cpu_fps": round(baseline_cpu_fps, 2), "ratio": round(fps / baseline_fps, 1),
+        "cpu_ratio": round(cpu_fps / baseline_cpu_fps, 1), "init_s": round(init_s, 2),
         "likelihood_us": round(likelihood_us, 2), "baseline_us": round(baseline_us, 1), "single_us": round(single_us, 1),
         "cost_difference": float(difference), "same_track": bool(np.array_equal(poses, baseline_poses)),
         "mpjpe_mm": round(float(error), 1), "frames": len(silhouettes),
