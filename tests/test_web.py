@@ -1,6 +1,6 @@
 """The viewer page in a real browser (Debian's Chromium driven by Playwright) against the real server.
 
-Needs ``/usr/bin/chromium`` (``.ci/run`` installs Debian's ``chromium`` package; elsewhere
+Needs Debian's ``chromium`` on the PATH (``.ci/run`` installs the package; elsewhere
 ``apt-get install chromium``) and the ``playwright`` Python package of the dev extra — never a
 browser that Playwright downloads itself. Screenshots go to ``$VFRIEND_SCREENSHOTS`` (default:
 the test's temporary folder).
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import socket
 import subprocess
 import sys
@@ -19,9 +18,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from needs import dev_module, missing
+from needs import dev_module, program
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 pytestmark = pytest.mark.slow
 
 
@@ -82,12 +80,11 @@ def video(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def browser():
-    if not Path(CHROMIUM).exists():
-        missing(f"Debian's chromium at {CHROMIUM} (apt-get install chromium)")
+    chromium = program("chromium", "Debian's package: apt-get install chromium")
     playwright = dev_module("playwright.sync_api")
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(
-            executable_path=CHROMIUM, headless=True,
+            executable_path=chromium, headless=True,
             args=["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--autoplay-policy=no-user-gesture-required",
                   # a synthetic webcam (a moving test pattern) for the live mode, no permission prompt
