@@ -50,7 +50,8 @@ paths:
       tags:
       - health
       summary: Readyz
-      description: 'Readiness: 200 once every built-in model is trained and jobs can run, 503 before.'
+      description: 'Readiness: 200 once every built-in model is trained and jobs can run, 503 before (and
+        while Redis cannot be reached).'
       operationId: readyz_readyz_get
       responses:
         '200':
@@ -66,7 +67,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorResponse'
         '503':
-          description: built-in models are still being built (or failed)
+          description: built-in models are still being built (or failed), or Redis cannot be reached
           content:
             application/json:
               schema:
@@ -78,7 +79,9 @@ paths:
       tags:
       - health
       summary: Metrics
-      description: 'Prometheus text: jobs by state, frames processed, stage frames per second, live mode.'
+      description: |-
+        Prometheus text: jobs by state, frames processed, stage frames per second, live mode; with
+        Redis also the queue (length, pending entries, consumer lag), active workers and whether Redis answers.
       operationId: metrics_metrics_get
       responses:
         '200':
@@ -583,7 +586,8 @@ paths:
       summary: Get Poses
       description: |-
         The pose stream file: msgpack records back to back (the last one the summary), or JSON with
-        ``Accept: application/json``. While a job runs it holds the frames done so far.
+        ``Accept: application/json`` (or ``format=json``), or one person as BVH (``format=bvh``,
+        ``person=friend|tracked``). While a job runs it holds the frames done so far.
       operationId: get_poses_v1_jobs__job_id__poses_get
       parameters:
       - name: job_id
@@ -592,9 +596,33 @@ paths:
         schema:
           type: string
           title: Job Id
+      - name: format
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            pattern: ^(msgpack|json|bvh)$
+          - type: 'null'
+          description: 'msgpack (default), json, or bvh: one person''s motion as BVH (CMU joint names,
+            centimetres), the frames that have that person''s pose'
+          title: Format
+        description: 'msgpack (default), json, or bvh: one person''s motion as BVH (CMU joint names, centimetres),
+          the frames that have that person''s pose'
+      - name: person
+        in: query
+        required: false
+        schema:
+          type: string
+          pattern: ^(friend|tracked)$
+          description: 'with format=bvh: the generated friend or the tracked person'
+          default: friend
+          title: Person
+        description: 'with format=bvh: the generated friend or the tracked person'
       responses:
         '200':
-          description: 'the pose records (msgpack stream), or JSON {frames, summary} with Accept: application/json'
+          description: 'the pose records (msgpack stream), JSON {frames, summary} with Accept: application/json
+            or format=json, or one person as BVH text with format=bvh'
           content:
             application/json:
               schema:
@@ -609,6 +637,7 @@ paths:
                     - object
                     - 'null'
             application/x-msgpack: {}
+            text/plain: {}
         '401':
           description: missing or wrong API key
           content:
@@ -879,6 +908,18 @@ components:
           - type: 'null'
           title: Input Name
           description: the client's file name (shown only, never used as a path)
+        worker:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Worker
+          description: 'the worker that runs or ran it (''local'': the server''s own pool)'
+        attempts:
+          type: integer
+          minimum: 0.0
+          title: Attempts
+          description: 'how many times a worker started it (more than 1: a worker died mid-job)'
+          default: 0
         status_url:
           type: string
           title: Status Url
@@ -1040,6 +1081,20 @@ components:
         running_jobs:
           type: integer
           title: Running Jobs
+        backend:
+          type: string
+          enum:
+          - sqlite
+          - redis
+          title: Backend
+          description: where jobs and their state live
+          default: sqlite
+        problem:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Problem
+          description: why the server is not ready, where it is not
       type: object
       required:
       - ready

@@ -9,16 +9,18 @@ import shutil
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 from fastapi.responses import FileResponse, JSONResponse, Response
 
+from pipeline.mocap.bvh import bvh_text
 from pipeline.skeleton import N_JOINTS
 from pipeline.stream.posestream import read_pose_stream
 
 from ..errors import ApiError
 from ..jobs import QueueFull
 from ..schemas import ErrorResponse, JobCreated, JobInfo, JobList
-from ..store import JOB_STATES, new_id
+from ..store import FINAL_JOB_STATES, JOB_STATES, new_id
 from ..uploads import VideoRejected, check_video, save_upload
 from .common import ERRORS, NOT_FOUND, VIDEO_SUFFIXES, job_info, row_or_404
 from .deps import JobsDep, SettingsDep, StoreDep
@@ -65,16 +67,17 @@ async def create_job(
         info = await asyncio.to_thread(check_video, target, settings)
     except VideoRejected as exc:
         await asyncio.to_thread(shutil.rmtree, directory, True)
-        raise ApiError(exc.status, exc.code, exc.message, "video") from None
+        named = exc.message.replace("video:", f"video {(video.filename or 'upload')[:200]!r}:", 1)  # the client's file
+        raise ApiError(exc.status, exc.code, named, "video") from None
     except BaseException:
         await asyncio.to_thread(shutil.rmtree, directory, True)
         raise
     options = {"lag": lag, "layers": layers, "particles": particles, "estimate_size": estimate_size}
     await asyncio.to_thread(store.add_job, job_id, model, options, (video.filename or "")[:200], info.frames)
     try:
-        jobs.submit(job_id)
+        await jobs.submit(job_id)
     except QueueFull as exc:
-        store.delete_job(job_id)
+        await asyncio.to_thread(store.delete_job, job_id)
         await asyncio.to_thread(shutil.rmtree, directory, True)
         raise ApiError(503, "busy", str(exc)) from None
     base = f"/v1/jobs/{job_id}"
@@ -119,17 +122,38 @@ async def get_video(job_id: str, store: StoreDep, jobs: JobsDep,
             responses={**ERRORS, **NOT_FOUND,
                        200: {"content": {"application/x-msgpack": {}, "application/json": {"schema": {
                            "type": "object", "properties": {"frames": {"type": "array", "items": {"type": "object"}},
-                                                            "summary": {"type": ["object", "null"]}}}}},
-                             "description": "the pose records (msgpack stream), or JSON {frames, summary} with Accept: application/json"},
+                                                            "summary": {"type": ["object", "null"]}}}},
+                                   "text/plain": {}},
+                             "description": "the pose records (msgpack stream), JSON {frames, summary} with Accept: application/json or format=json, or one person as BVH text with format=bvh"},
                        409: {"model": ErrorResponse, "description": "the job has no poses yet"}})
-async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDep):
+async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDep,
+                    format: Annotated[str | None, Query(pattern="^(msgpack|json|bvh)$", description=(
+                        "msgpack (default), json, or bvh: one person's motion as BVH (CMU joint names, "
+                        "centimetres), the frames that have that person's pose"))] = None,
+                    person: Annotated[str, Query(pattern="^(friend|tracked)$", description=(
+                        "with format=bvh: the generated friend or the tracked person"))] = "friend"):
     """The pose stream file: msgpack records back to back (the last one the summary), or JSON with
-    ``Accept: application/json``. While a job runs it holds the frames done so far."""
+    ``Accept: application/json`` (or ``format=json``), or one person as BVH (``format=bvh``,
+    ``person=friend|tracked``). While a job runs it holds the frames done so far."""
     job = await row_or_404(store.job, job_id, "job", "job_id")
     path = jobs.job_dir(job_id) / "poses.msgpack"
     if not path.exists():
+        if job.state in FINAL_JOB_STATES:
+            raise ApiError(409, "no_poses", f"job '{job_id}' is {job.state}: it has no poses and will have none "
+                                            "(a stopped job's partial files are removed)", "job_id")
         raise ApiError(409, "not_ready", f"job '{job_id}' is {job.state} and has no poses yet", "job_id")
-    if "application/json" in request.headers.get("accept", ""):
+    if format == "bvh":
+        frames, _ = await asyncio.to_thread(read_pose_stream, path)
+        key = "b_pose" if person == "friend" else "a_pose"
+        kept = [f for f in frames if f.get(key) is not None]
+        if len(kept) == 0:
+            raise ApiError(409, "not_ready", f"job '{job_id}' has no frame with the {person}'s pose", "job_id")
+        times = np.array([f["timestamp"] for f in kept], float)
+        step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+        text = bvh_text(np.array([f[key] for f in kept], float), 1.0 / step if step > 0 else 30.0)
+        return Response(text, media_type="text/plain",
+                        headers={"Content-Disposition": f'attachment; filename="{person}-{job_id}.bvh"'})
+    if format == "json" or (format is None and "application/json" in request.headers.get("accept", "")):
         frames, summary = await asyncio.to_thread(read_pose_stream, path)
         return JSONResponse({"frames": frames, "summary": summary})
     return Response(await asyncio.to_thread(path.read_bytes), media_type="application/x-msgpack")
