@@ -85,8 +85,8 @@ def test_track_writes_poses(model_file, clip, tmp_path, capsys):
     assert np.isfinite(arrays["poses"][EMPTY:]).all() and (arrays["states"][EMPTY:] >= 0).all()
     camera = Camera.from_dict(json.loads(str(arrays["camera"])))
     assert (camera.width, camera.height) == SIZE and np.allclose(camera.rotation, take.camera.rotation)
-    # Even a 2 x 32 tracker keeps to the person. Measured: 51 mm per joint, the root 38 mm (tracker
-    # seeds 0-7: 51-75 and 38-62 mm); the bounds are those of test_eval_tracking_json below.
+    # Even a 2 x 32 tracker keeps to the person. Measured: 41 mm per joint, the root 35 mm (tracker
+    # seeds 0-7: 41-69 and 35-61 mm); the bounds are those of test_eval_tracking_json below.
     errors = tracking_errors(arrays["poses"][EMPTY:], take.poses)
     assert errors["mpjpe_mm"] < 150 and errors["root_error_mm"] < 130
 
@@ -385,8 +385,8 @@ def test_eval_tracking_on_the_cmu_march(shared_data, tmp_path, capsys):
     assert main(["eval", "tracking", "--model", str(model), "--motion", a_file, b_file, "--json"]) == 0
     result = json_line(capsys)
     assert result["person"] == "B" and result["frames"] == 61 and result["tracked_frames"] == 61
-    # Not the 100 mm target, which this model does not reach: measured 167 mm, PCK 0.54, root
-    # 104 mm (tracker seeds 0-8: 167-226 mm, 0.42-0.55, 99-138 mm; docs/tracking-eval.md); the
+    # Not the 100 mm target, which this model does not reach: measured 182 mm, PCK 0.51, root
+    # 112 mm (tracker seeds 0-8: 158-214 mm, 0.43-0.53, 104-130 mm; docs/tracking-eval.md); the
     # bounds are about 1.5x this run's figures.
     assert 0 < result["mpjpe_mm"] < 260 and result["pck_150mm"] > 0.33 and result["root_error_mm"] < 170
 
