@@ -9,13 +9,13 @@ are started the way :class:`service_helpers.Server` starts ``vfriend serve``.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import redis
+from needs import program
 from service_helpers import REPO, Process, free_port, wait_until
 
 REDIS_SERVER = "redis-server"
@@ -23,14 +23,8 @@ REDIS_SERVER = "redis-server"
 
 def redis_server_path() -> str:
     """The ``redis-server`` to run, or a skip (a failure under ``VFRIEND_CI=1``) saying it is missing."""
-    path = shutil.which(REDIS_SERVER) or ("/usr/bin/redis-server" if Path("/usr/bin/redis-server").is_file() else None)
-    if path is None:
-        message = ("needs Debian's redis-server (apt-get install redis-server): the Redis tests start their own "
-                   "on a loopback port")
-        if os.environ.get("VFRIEND_CI") == "1":
-            pytest.fail(f"VFRIEND_CI=1 and redis-server is missing: {message}")
-        pytest.skip(message)
-    return path
+    return program(REDIS_SERVER, "Debian's package: apt-get install redis-server; the Redis tests start their own "
+                                 "on a loopback port")
 
 
 class RedisServer(Process):
