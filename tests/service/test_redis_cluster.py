@@ -21,7 +21,8 @@ CLUSTER_ENV = {"VFRIEND_BUILTIN_MODELS": "handshake", "VFRIEND_BUILTIN_STATES": 
                "VFRIEND_CLAIM_TIMEOUT_S": "3", "VFRIEND_MAX_ATTEMPTS": "2"}
 
 #: A job long enough to be caught mid-run (150 frames).
-SLOW_JOB = {"layers": 10, "particles": 256}
+#: Four times the default tracker: a job that is still running when a test interrupts it.
+SLOW_JOB = {"layers": 20, "particles": 512}
 
 
 @dataclass
@@ -123,11 +124,11 @@ def test_a_worker_killed_mid_job_the_job_finishes_on_the_other_with_a_contiguous
     with first.client() as one, second.client() as other:
         job = upload(one, media.long_clip, **SLOW_JOB).json()
         running = wait_until(lambda: (j := other.get(job["status_url"]).json())["frames_done"] >= 3 and j, 120,
-                             what="the job to be well under way")
-        before = asyncio.run(collect_stream(second.ws + job["stream_url"], stop_after=3))
+                             interval=0.02, what="the job to be well under way")
         victim = cluster.workers[running["worker"]]
-        victim.kill()
+        victim.kill()  # at once: the records it made before dying are in its stream already
         try:
+            before = asyncio.run(collect_stream(second.ws + job["stream_url"], stop_after=3))
             rest = asyncio.run(collect_stream(second.ws + job["stream_url"] + f"?from={len(before)}", timeout=180))
             info = one.get(job["status_url"]).json()
             assert info["state"] == "done", info
