@@ -14,7 +14,14 @@ from pipeline.mocap.synth import synthesize
 from pipeline.models.hmm import GaussianHMM
 from pipeline.models.pca import PCA
 from pipeline.vision.annealing import survival_beta, systematic_resample
-from pipeline.vision.apf import AnnealedParticleFilter, TrackResult, stature_from_silhouette, transition_power
+from pipeline.vision.apf import (
+    SURE_TRAVEL_M,
+    SURE_WINDOW_S,
+    AnnealedParticleFilter,
+    TrackResult,
+    stature_from_silhouette,
+    transition_power,
+)
 from pipeline.vision.camera import Camera
 from pipeline.vision.facing import Facing
 from pipeline.vision.render import project_silhouette
@@ -343,3 +350,23 @@ def test_what_the_pixels_show_turns_the_tracked_person(models, camera):
     tracker = AnnealedParticleFilter(*models, camera, STATURE, random_state=1)
     headings = np.array([tracker.step(s, Facing.CAMERA).heading for s in silhouettes])
     assert np.degrees(np.abs(body_frame.wrap_angle(headings[3:] - towards))).max() < 30
+
+
+def test_walking_along_the_line_of_sight_counts_once_it_is_sure(models, camera):
+    """Toward or away from the camera the prior stays two-sided (sin²) until the person has moved
+    SURE_TRAVEL_M along the line of sight over SURE_WINDOW_S; then it favours facing forward."""
+    def walked(metres: float) -> AnnealedParticleFilter:
+        tracker = AnnealedParticleFilter(*models, camera, STATURE, random_state=0)
+        away = -camera.position[[0, 2]] / np.linalg.norm(camera.position[[0, 2]])  # from the camera past the origin
+        frames = round(SURE_WINDOW_S * FPS)
+        for i in range(frames):
+            root = away * metres * i / (frames - 1)
+            tracker._update_walk(TrackResult(np.zeros((14, 3)), root, 0.0, np.zeros(3), 0, 1.0))
+        return tracker
+
+    unsure = walked(0.5 * SURE_TRAVEL_M)
+    assert unsure._walk_along_sight > 0.99  # a short walk along the line of sight: sign unsure
+    sure = walked(3.0 * SURE_TRAVEL_M)  # 0.8 m/s: walking, by walk_speeds
+    assert sure._walk_along_sight == 0.0 and sure._walk_weight > 0
+    away = -camera.position[[0, 2]]
+    assert abs(body_frame.wrap_angle(sure._walk_direction - np.arctan2(-away[1], away[0]))) < 1e-6

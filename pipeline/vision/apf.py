@@ -145,6 +145,10 @@ def _silhouette_stature(mask: np.ndarray, camera: Camera, margin: float = 0.0) -
 
 #: The walking direction and speed are measured over the roots of this many seconds of frames.
 WALK_WINDOW_S = 0.5
+#: Toward or away from the camera, the direction of travel counts only once the person has
+#: moved this far along the line of sight (metres) over this long (seconds): the tracked depth
+#: jitters by more than a 0.5 s walk.
+SURE_WINDOW_S, SURE_TRAVEL_M = 1.5, 0.4
 
 
 def transition_power(transmat: np.ndarray, steps: float) -> np.ndarray:
@@ -266,6 +270,7 @@ class AnnealedParticleFilter:
         self._offsets: deque[float] = deque(maxlen=self.settings.margin_window)  # measured silhouette margins
         self._tracked_frames = 0
         self._roots: deque[np.ndarray] = deque(maxlen=max(3, round(WALK_WINDOW_S * self.settings.fps)))
+        self._long_roots: deque[np.ndarray] = deque(maxlen=max(3, round(SURE_WINDOW_S * self.settings.fps)))
         self._walk_weight, self._walk_direction, self._walk_along_sight = 0.0, 0.0, 0.0
         self._facing = Facing.UNKNOWN
         self.root = np.zeros((self.settings.n_particles, 2))
@@ -292,10 +297,12 @@ class AnnealedParticleFilter:
             self._turn = 0.0
             self._rival = None
             self._roots.clear()
+            self._long_roots.clear()
             return self._nobody()
         if not self._initialised or self._absent >= self.settings.recover_after:
             self._costs.clear()
             self._roots.clear()
+            self._long_roots.clear()
             result = self._initialise_on(obs)
         else:
             result = self._follow(obs)
@@ -466,6 +473,7 @@ class AnnealedParticleFilter:
             self._patience = 2 * patience
             return tracked
         self._roots.clear()
+        self._long_roots.clear()
         return found
 
     def _save(self) -> _Hypothesis:
@@ -632,6 +640,7 @@ class AnnealedParticleFilter:
     def _update_walk(self, result: TrackResult) -> None:
         """Update the walking-direction prior from the last :data:`WALK_WINDOW_S` of estimated roots (see ``walk_prior``)."""
         self._roots.append(result.root)
+        self._long_roots.append(result.root)
         self._walk_weight = 0.0
         if len(self._roots) == self._roots.maxlen:
             travel = self._roots[-1] - self._roots[0]
@@ -641,6 +650,12 @@ class AnnealedParticleFilter:
             self._walk_direction = float(np.arctan2(-travel[1], travel[0]))
             sight = self._roots[-1] - self.camera.position[[0, 2]]
             self._walk_along_sight = float(abs(travel @ sight) / (np.linalg.norm(travel) * np.linalg.norm(sight) + 1e-12))
+            if len(self._long_roots) == self._long_roots.maxlen:
+                long_travel = self._long_roots[-1] - self._long_roots[0]
+                if abs(long_travel @ sight) / (np.linalg.norm(sight) + 1e-12) >= SURE_TRAVEL_M:
+                    # Far enough along the line of sight to be sure which way: face the way of travel.
+                    self._walk_direction = float(np.arctan2(-long_travel[1], long_travel[0]))
+                    self._walk_along_sight = 0.0
 
     def _update_velocity(self, result: TrackResult) -> None:
         if self._last is not None:
