@@ -21,15 +21,26 @@ def read_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise InputError(path, f"{what} not found")
+    with path.open("rb") as head:
+        magic = head.read(6)
+    if not magic.startswith(b"PK") and magic != b"\x93NUMPY":
+        raise InputError(path, f"not a readable {what} (.npz): not a zip archive (it starts {magic!r})")
     unreadable = (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, KeyError)
     try:
         npz = np.load(path, allow_pickle=False)
     except unreadable as exc:
-        raise InputError(path, f"not a readable {what} (.npz): {exc}") from None
+        raise InputError(path, f"not a readable {what} (.npz): {_reason(exc)}") from None
     if not isinstance(npz, np.lib.npyio.NpzFile):
         raise InputError(path, f"not a readable {what} (.npz): a single .npy array")
     try:
         with npz:
             return {key: npz[key] for key in npz.files}
     except unreadable as exc:
-        raise InputError(path, f"not a readable {what} (.npz): {exc}") from None
+        raise InputError(path, f"not a readable {what} (.npz): {_reason(exc)}") from None
+
+
+def _reason(exc: Exception) -> str:
+    """What went wrong, without numpy's advice to load pickled data (never done here)."""
+    if "pickle" in str(exc):
+        return "it holds pickled (object) arrays, which are never loaded; expected arrays of numbers and text"
+    return str(exc)

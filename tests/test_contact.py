@@ -20,12 +20,7 @@ from pipeline.evaluation.metrics import (
 )
 from pipeline.mocap.synth import synthesize
 from pipeline.models.bundle import ModelBundle, TrainingParameters, train_model
-from pipeline.models.contact import (
-    ContactModel,
-    checked_cone_pairs,
-    eased,
-    site_distances,
-)
+from pipeline.models.contact import ContactModel, checked_cone_pairs, eased, site_distances
 from pipeline.two_bone import two_bone_ik
 
 J = skeleton.JOINTS

@@ -3,9 +3,9 @@ import warnings
 
 import numpy as np
 import pytest
+from needs import dev_module
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import multivariate_normal
-from needs import dev_module
 
 from pipeline.errors import InputError
 from pipeline.models import hmm as hmm_module

@@ -1,5 +1,10 @@
 """The tracker in its own process gives what the tracker gives in this one, and fails clearly."""
 
+import itertools
+import signal
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -9,6 +14,7 @@ from pipeline.models.bundle import train_model
 from pipeline.stream.tracker_process import ProcessTracker, TrackerProcessError
 from pipeline.vision.apf import AnnealedParticleFilter
 from pipeline.vision.camera import Camera
+from pipeline.vision.facing import Facing
 from pipeline.vision.render import project_silhouette
 from pipeline.vision.tracker_settings import TrackerSettings
 
@@ -56,3 +62,44 @@ def test_close_ends_the_process(setup):
     process = remote._process
     remote.close()
     assert not process.is_alive()
+
+
+def test_the_same_with_the_facing_cue(setup):
+    bundle, camera, silhouettes = setup
+    local = AnnealedParticleFilter(bundle.pca_a, bundle.hmm, camera, 1.75, TINY, random_state=3)
+    with ProcessTracker(bundle.pca_a, bundle.hmm, camera, 1.75, TINY, random_state=3) as remote:
+        for facing, silhouette in zip(itertools.cycle(Facing), silhouettes):
+            assert np.allclose(local.step(silhouette, facing).pose, remote.step(silhouette, facing).pose, equal_nan=True)
+
+
+CHILD_OF_A_KILLED_PARENT = """
+import sys, time
+import numpy as np
+from pipeline.mocap.synth import synthesize
+from pipeline.models.bundle import train_model
+from pipeline.stream.tracker_process import ProcessTracker
+from pipeline.vision.camera import Camera
+from pipeline.vision.tracker_settings import TrackerSettings
+bundle = train_model(synthesize("handshake", takes=2, seed=0, frames=40), n_states=3, seed=0)
+tracker = ProcessTracker(bundle.pca_a, bundle.hmm, Camera.default(80, 60), settings=TrackerSettings(n_layers=1, n_particles=16))
+# A frame sent and its answer left unread, as when a server dies mid-frame: the dying parent's
+# socket still holds data, so the tracker process sees its connection reset, not just closed.
+tracker._connection.send_bytes(bytes([0]) + np.packbits(np.zeros((60, 80), bool)).tobytes())
+time.sleep(1.0)
+print("ready", flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_killed_parent_leaves_no_traceback_from_its_tracker_process(tmp_path):
+    """SIGKILL the parent: the tracker process sees its connection end or reset and leaves quietly."""
+    parent = subprocess.Popen([sys.executable, "-c", CHILD_OF_A_KILLED_PARENT], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout.readline().strip() == "ready"
+        parent.send_signal(signal.SIGKILL)
+        _, errors = parent.communicate(timeout=30)  # returns once the tracker process has closed the pipe too
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+    assert "Traceback" not in errors, errors

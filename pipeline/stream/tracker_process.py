@@ -78,7 +78,7 @@ def _serve(connection) -> None:
     while True:
         try:
             message = connection.recv_bytes()
-        except EOFError:
+        except (EOFError, OSError):  # the parent is gone (ended, or killed: connection reset)
             return
         if not message:
             return
@@ -86,9 +86,13 @@ def _serve(connection) -> None:
             facing = Facing(message[0])
             bits = np.frombuffer(message, np.uint8, offset=1)
             silhouette = np.unpackbits(bits, count=shape[0] * shape[1]).reshape(shape).astype(bool)
-            connection.send_bytes(b"R" + _result_vector(tracker.step(silhouette, facing)).tobytes())
-        except Exception as exc:  # noqa: BLE001
-            connection.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
+            reply = b"R" + _result_vector(tracker.step(silhouette, facing)).tobytes()
+        except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
+            reply = b"E" + f"{type(exc).__name__}: {exc}".encode()
+        try:
+            connection.send_bytes(reply)
+        except OSError:  # the parent is gone
+            return
 
 
 class TrackResultView:

@@ -19,13 +19,7 @@ from pipeline.errors import InputError
 from pipeline.evaluation.generation import cross_validate, evaluate_generation
 from pipeline.mocap.bvh import write_bvh
 from pipeline.mocap.native import save_interactions
-from pipeline.mocap.sources import (
-    SYNTH_PREFIX,
-    SYNTH_TAKES,
-    TEST_SEED_OFFSET,
-    load_clips,
-    load_interactions_from,
-)
+from pipeline.mocap.sources import SYNTH_PREFIX, SYNTH_TAKES, TEST_SEED_OFFSET, load_clips, load_interactions_from
 from pipeline.mocap.synth import ACTIONS, synthesize
 from pipeline.models.bundle import ModelBundle, train_model
 from pipeline.motion import Interaction, Motion

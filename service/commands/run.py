@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -49,16 +50,35 @@ class ProgressBar:
             sys.stderr.write("\n")
 
 
+def _output_folder(path: str) -> tuple[Path, Path | None]:
+    """``(folder, made)``: the ``--out`` folder, made if missing, and the outermost folder this
+    made (None: it existed); InputError naming it when it is a file or cannot be made."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", f"{out} is a file; expected a folder for the outputs")
+    missing = [folder for folder in (out, *out.parents) if not folder.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError("--out", f"{out} cannot be created: {exc.strerror}") from None
+    return out, (missing[-1] if missing else None)
+
+
 def run(args) -> int:
     bundle = load_pipeline_model(args.model)
     info = probe(args.video)
+    out, made = _output_folder(args.out)
     options = PipelineOptions(lag=args.lag, layers=args.layers, particles=args.particles, camera=args.camera,
                               background_frames=args.background_frames, background_clip=args.background_clip,
                               max_frames=args.max_frames, overlay_skeleton=args.overlay_skeleton,
                               smooth_frames=args.smooth, estimate_size=args.estimate_size, seed=args.seed)
     bar = ProgressBar(min(info.frames, args.max_frames or info.frames))
     try:
-        summary = asyncio.run(run_pipeline(args.video, bundle, args.out, options, progress=bar))
+        summary = asyncio.run(run_pipeline(args.video, bundle, out, options, progress=bar))
+    except BaseException:
+        if made is not None and not any(p.is_file() for p in made.rglob("*")):
+            shutil.rmtree(made)  # a run that failed before writing anything leaves no empty folders behind
+        raise
     finally:
         bar.close()
     summary["model"]["file"] = str(args.model)
