@@ -6,6 +6,11 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pipeline.vision.video import MAX_SIDE
+
+#: Why the frame-size settings stop at MAX_SIDE.
+SIDE_LIMIT = " pixels (the largest frame side the pipeline decodes)"
+
 #: Actions of the synthesiser whose models are built on first start unless configured otherwise.
 BUILTIN_ACTIONS = ("handshake", "push", "pull")
 
@@ -14,7 +19,7 @@ class SettingsError(ValueError):
     """A ``VFRIEND_*`` variable holds a value the service cannot use."""
 
 
-def _env_number(name: str, default: float, minimum: float, cast=int):
+def _env_number(name: str, default: float, minimum: float, cast=int, maximum: float | None = None, why: str = ""):
     value = os.environ.get(name, "").strip()
     if value == "":
         return default
@@ -25,6 +30,8 @@ def _env_number(name: str, default: float, minimum: float, cast=int):
         raise SettingsError(f"environment variable {name} must be {kind}, got {value!r}") from None
     if number < minimum:
         raise SettingsError(f"environment variable {name} must be at least {minimum}, got {value!r}")
+    if maximum is not None and number > maximum:
+        raise SettingsError(f"environment variable {name} must be at most {maximum}{why}, got {value!r}")
     return number
 
 
@@ -64,7 +71,8 @@ class Settings:
         seen to be larger, without reading the rest.
     max_duration_s : the longest video accepted, seconds (``VFRIEND_MAX_DURATION_S``, default 600).
     max_width, max_height : the largest frame accepted, pixels (``VFRIEND_MAX_WIDTH`` / ``_HEIGHT``,
-        default 1920 × 1080).
+        default 1920 × 1080; at most 4096, the largest frame the pipeline decodes,
+        :data:`pipeline.vision.video.MAX_SIDE`).
     concurrency : jobs run at once (``VFRIEND_CONCURRENCY``, default 1); further jobs queue.
     max_queued : jobs allowed to wait (``VFRIEND_MAX_QUEUED``, default 100); beyond, uploads get 503.
     api_key : if set (``VFRIEND_API_KEY``), every endpoint but ``/healthz`` needs
@@ -121,8 +129,8 @@ class Settings:
             data_dir=Path(data_dir or os.environ.get("VFRIEND_DATA_DIR") or "vfriend-data"),
             max_upload_bytes=int(_env_number("VFRIEND_MAX_UPLOAD_MB", 200.0, 0.001, float) * 1024 * 1024),
             max_duration_s=_env_number("VFRIEND_MAX_DURATION_S", 600.0, 0.001, float),
-            max_width=_env_number("VFRIEND_MAX_WIDTH", 1920, 16),
-            max_height=_env_number("VFRIEND_MAX_HEIGHT", 1080, 16),
+            max_width=_env_number("VFRIEND_MAX_WIDTH", 1920, 16, maximum=MAX_SIDE, why=SIDE_LIMIT),
+            max_height=_env_number("VFRIEND_MAX_HEIGHT", 1080, 16, maximum=MAX_SIDE, why=SIDE_LIMIT),
             concurrency=_env_number("VFRIEND_CONCURRENCY", 1, 1),
             max_queued=_env_number("VFRIEND_MAX_QUEUED", 100, 0),
             api_key=os.environ.get("VFRIEND_API_KEY") or None,

@@ -168,7 +168,7 @@ def check_video(path: Path, settings: Settings) -> VideoInfo:
         raise VideoRejected(415, "unsupported_video", "video: not a video file (expected MP4/QuickTime, "
                                                       "Matroska/WebM or AVI; its first bytes match none)")
     try:
-        info = probe(path)
+        info = probe(path, max_side=1 << 30)  # the size is judged below, against the settings
         if info.width > settings.max_width or info.height > settings.max_height:
             raise VideoRejected(422, "video_too_large", f"video: frame size {info.width}x{info.height} exceeds the "
                                                         f"limit of {settings.max_width}x{settings.max_height}")

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import httpx
+import cv2
 import numpy as np
 import pytest
 
@@ -37,6 +38,7 @@ def test_settings_from_env(monkeypatch, tmp_path):
     ("VFRIEND_CONCURRENCY", "0", "at least 1"),
     ("VFRIEND_MAX_DURATION_S", "-5", "at least"),
     ("VFRIEND_BUILTIN_MODELS", "handshake,dance", "unknown action"),
+    ("VFRIEND_MAX_WIDTH", "8000", "at most 4096 pixels (the largest frame side the pipeline decodes)"),
 ])
 def test_malformed_settings_name_the_variable(monkeypatch, name, value, words):
     monkeypatch.setenv(name, value)
@@ -73,6 +75,19 @@ def test_check_video_classifies_bad_files(tmp_path):
         check_video(_video(tmp_path / "long.mp4", 60), settings)
     with pytest.raises(VideoRejected, match="128x96 exceeds"):
         check_video(_video(tmp_path / "large.mp4", 2, size=(128, 96)), settings)
+
+
+def test_a_video_beyond_what_the_pipeline_decodes_is_too_large_not_invalid(tmp_path):
+    """4112 px wide: over the pipeline's 4096, so over any limit the settings may set."""
+    path = tmp_path / "wide.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (4112, 16))
+    for _ in range(3):
+        writer.write(np.zeros((16, 4112, 3), np.uint8))
+    writer.release()
+    with pytest.raises(VideoRejected) as info:
+        check_video(path, Settings(data_dir=tmp_path, max_width=4096, max_height=4096))
+    assert (info.value.status, info.value.code) == (422, "video_too_large")
+    assert "4112x16 exceeds the limit of 4096x4096" in info.value.message
 
 
 def test_store_recovery_queries(tmp_path):
