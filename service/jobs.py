@@ -200,7 +200,8 @@ async def run_on_own_loop(make_coroutine: Callable[[], Coroutine], name: str):
 
 class TimedPoseStream(PoseStream):
     """A pose stream whose in-memory records carry ``published_at``: the server's Unix time when
-    the pipeline published the frame (the file keeps the pipeline's record as it is). WebSocket
+    the pipeline published the frame (the file keeps the pipeline's record as it is, so a
+    subscriber far enough behind to be served from the file gets records without it). WebSocket
     clients compare it with their receive time for the pipeline-to-client latency."""
 
     def publish(self, record: dict) -> None:
@@ -335,7 +336,7 @@ class JobManager:
 
     async def _run(self, job_id: str) -> None:
         job = self.store.job(job_id)
-        stream = TimedPoseStream(loop=asyncio.get_running_loop())
+        stream = TimedPoseStream(loop=asyncio.get_running_loop(), path=self.job_dir(job_id) / "poses.msgpack")
         self._streams[job_id] = stream
         try:
             summary = await run_job(self.settings, self.registry, job, stream, self._progress(job_id))

@@ -74,3 +74,37 @@ def test_late_and_concurrent_subscribers_get_every_frame_once():
     assert got["early"] == list(range(20)) + ["summary"]
     assert got["late"] == list(range(20)) + ["summary"]
     assert got["from5"] == list(range(5, 20)) + ["summary"]
+
+
+def test_a_file_backed_stream_keeps_only_the_latest_records_and_serves_the_rest_from_its_file(tmp_path):
+    path = tmp_path / "poses.msgpack"
+
+    async def scenario():
+        stream = PoseStream(path=path, keep=4)
+        writer = PoseStreamWriter(path)
+        for i in range(10):
+            record = frame_record(i, i / 30, np.zeros((14, 3)), None, i % 3, 0.5)
+            writer.write(record)  # the pipeline writes each record to the file first
+            stream.publish({**record, "in_memory": True})
+        assert stream.frames == 10 and len(stream._records) == 4
+        late = await _take(stream.subscribe(2), 8)
+        assert [r["frame"] for r in late] == list(range(2, 10))
+        assert [r.get("in_memory", False) for r in late] == [False] * 4 + [True] * 4  # old ones from the file
+        assert [r["frame"] for r in stream.history(7)] == [7, 8, 9]
+        writer.write(frame_record(10, 10 / 30, None, None, None, 0.0))
+        stream.publish(frame_record(10, 10 / 30, None, None, None, 0.0))
+        stream.close({"frames": 11})
+        writer.close()
+        everything = [r async for r in stream.subscribe(0)]
+        assert [r["frame"] for r in everything[:-1]] == list(range(11)) and everything[-1]["type"] == "summary"
+
+    asyncio.run(scenario())
+
+
+async def _take(iterator, n: int) -> list:
+    out = []
+    async for item in iterator:
+        out.append(item)
+        if len(out) == n:
+            break
+    return out

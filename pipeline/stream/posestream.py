@@ -10,15 +10,19 @@ and the stream ends with one ``{"type": "summary", ...}`` map (the run's summary
 is the records packed back to back (a msgpack stream, no framing); a file cut short by a crash
 still reads up to its last whole record.
 
-:class:`PoseStream` keeps every record of a run so a subscriber that connects late, or
-reconnects, gets every frame from the one it asks for, none lost or repeated; records are
-published from worker threads and consumed from the event loop.
+:class:`PoseStream` gives a subscriber that connects late, or reconnects, every frame from the
+one it asks for, none lost or repeated; records are published from worker threads and
+consumed from the event loop. Bound to the run's file, it keeps only the latest records in
+memory and reads older ones back from the file (a 10-minute 60 fps job would otherwise hold
+about 240 MB of records until it ends).
 """
 
 from __future__ import annotations
 
 import asyncio
+import itertools
 import threading
+from collections import deque
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
@@ -100,16 +104,27 @@ class PoseStreamWriter:
             self._file.close()
 
 
+#: Records a file-backed :class:`PoseStream` keeps in memory (about 7 KB each): enough for every
+#: subscriber that keeps up; one further behind reads the older records from the file.
+KEEP_RECORDS = 256
+
+
 class PoseStream:
-    """In-process publish/subscribe of one run's records, with full history.
+    """In-process publish/subscribe of one run's records, with the whole history.
 
     ``publish`` and ``close`` may be called from any thread; ``subscribe`` is an async iterator
-    for the event loop given at construction (or the running one).
+    for the event loop given at construction (or the running one). ``path``: the run's pose
+    stream file, which gets every record (flushed) before it is published here
+    (:class:`PoseStreamWriter`); then only the last ``keep`` records stay in memory and older
+    ones are read back from it. Without ``path`` every record stays in memory.
     """
 
-    def __init__(self, loop: asyncio.AbstractEventLoop | None = None):
+    def __init__(self, loop: asyncio.AbstractEventLoop | None = None, path: str | Path | None = None,
+                 keep: int = KEEP_RECORDS):
         self._loop = loop or asyncio.get_running_loop()
-        self._records: list[dict] = []
+        self._path = None if path is None else Path(path)
+        self._records: deque[dict] = deque(maxlen=None if path is None else max(1, int(keep)))
+        self._count = 0  # records published
         self._summary: dict | None = None
         self._closed = False
         self._lock = threading.Lock()
@@ -117,7 +132,35 @@ class PoseStream:
 
     @property
     def frames(self) -> int:
-        return len(self._records)
+        return self._count
+
+    def _from(self, position: int) -> list[dict]:
+        """The records from ``position`` on: the older ones from the file, the rest from memory."""
+        with self._lock:
+            first = self._count - len(self._records)
+            window = list(itertools.islice(self._records, max(0, position - first), None))
+        if position >= first:
+            return window
+        return self._read_file(position, first) + window
+
+    def _read_file(self, start: int, stop: int) -> list[dict]:
+        """Records ``start`` to ``stop`` (excluded) of the file, which holds them whole by now."""
+        unpacker = msgpack.Unpacker(raw=False, strict_map_key=False)
+        with open(self._path, "rb") as file:
+            records: list[dict] = []
+            index = 0
+            while index < stop:
+                chunk = file.read(1 << 20)
+                if not chunk:
+                    raise RuntimeError(f"{self._path}: the pose stream file ends at record {index}, before {stop}")
+                unpacker.feed(chunk)
+                for record in unpacker:
+                    if start <= index < stop:
+                        records.append(record)
+                    index += 1
+                    if index >= stop:
+                        break
+        return records
 
     @property
     def closed(self) -> bool:
@@ -131,6 +174,7 @@ class PoseStream:
             if self._closed:
                 raise RuntimeError("pose stream is closed")
             self._records.append(record)
+            self._count += 1
         self._loop.call_soon_threadsafe(self._wake)
 
     def close(self, summary: dict | None = None) -> None:
@@ -143,20 +187,19 @@ class PoseStream:
         self._loop.call_soon_threadsafe(self._wake)
 
     def history(self, start: int = 0) -> Iterator[dict]:
-        with self._lock:
-            return iter(list(self._records[start:]))
+        return iter(self._from(max(0, int(start))))
 
     async def subscribe(self, start: int = 0) -> AsyncIterator[dict]:
         """Every record from position ``start`` on, as they arrive, then the summary (if any)."""
         position = max(0, int(start))
         while True:
             with self._lock:
-                batch = self._records[position:]
                 closed, summary = self._closed, self._summary
+            batch = self._from(position)
             for record in batch:
                 yield record
             position += len(batch)
-            if closed and position >= len(self._records):
+            if closed and position >= self._count:
                 if summary is not None:
                     yield summary
                 return
@@ -164,7 +207,7 @@ class PoseStream:
                 self._changed.clear()
                 # re-check after clearing so a publish between the check and the clear is not missed
                 with self._lock:
-                    more = len(self._records) > position or self._closed
+                    more = self._count > position or self._closed
                 if not more:
                     await self._changed.wait()
 
