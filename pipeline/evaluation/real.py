@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import re
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -45,7 +45,6 @@ from ..vision.video_background import fit_background
 
 #: ``S001_M_WAVE_STD_FCE.avi``: subject, gender, action, standing or walking, facing.
 CLIP_NAME = re.compile(r"^(S\d{3})_([MF])_([A-Z]{4})_(STD|WLK)_(FCE|LFT|RGT)$")
-FACINGS = ("FCE", "LFT", "RGT")
 #: A tracked facing within this of the label's direction counts as right, radians.
 HEADING_TOLERANCE = np.radians(45.0)
 #: A tracked wrist within this fraction of the silhouette's height of a raised hand follows it.
@@ -224,7 +223,7 @@ def evaluate_subject(clips: list[Path], bundle: ModelBundle, options: PipelineOp
         background = folder / f"{subject}-background.png"
         cv2.imwrite(str(background), median_background(walking))
         camera, calibration = calibrate_video(towards[0], background_image=background, process_width=options.process_width)
-        options = PipelineOptions(**{**options.__dict__, "background_image": str(background)})
+        options = replace(options, background_image=str(background))
         scores = {}
         for clip, label in labels.items():
             tracked = track_video(clip, bundle, options, camera=camera)
