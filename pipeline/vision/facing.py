@@ -31,6 +31,7 @@ the tracker anywhere on no evidence.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import IntEnum
 
 import cv2
@@ -74,6 +75,18 @@ class Facing(IntEnum):
     IMAGE_LEFT = 3
 
 
+@dataclass(frozen=True)
+class _Person:
+    """The person's blob in the silhouette: ``mask`` ``(h, w)`` bool, its ``top`` row and
+    ``height`` (pixels of the silhouette), and the image's scale over the silhouette's."""
+
+    mask: np.ndarray
+    top: int
+    height: int
+    sx: float
+    sy: float
+
+
 class FacingCue:
     """``cue(image, silhouette) -> Facing``: where the pixels show the person facing.
 
@@ -91,28 +104,52 @@ class FacingCue:
         self.min_neighbors = int(min_neighbors)
 
     @staticmethod
-    def _person(image: np.ndarray, silhouette: np.ndarray):
-        """``(person mask, top row, height, sx, sy)`` of the silhouette's largest blob, with the
-        image's scale over the silhouette's; None when there is none big enough."""
+    def _person(image: np.ndarray, silhouette: np.ndarray) -> _Person | None:
+        """The silhouette's largest blob, when it is big enough to show a face; None otherwise."""
         h, w = silhouette.shape
         if image.ndim != 3 or image.shape[0] < h or image.shape[1] < w:
             raise InputError("silhouette", f"expected at most the image's size {image.shape[:2]}, got {silhouette.shape}")
-        person = largest_blob(silhouette)
-        rows = np.flatnonzero(person.any(axis=1))
+        mask = largest_blob(silhouette)
+        rows = np.flatnonzero(mask.any(axis=1))
         if len(rows) == 0 or rows[-1] - rows[0] + 1 < MIN_PERSON_HEIGHT:
             return None
-        return person, int(rows[0]), int(rows[-1] - rows[0] + 1), image.shape[1] / w, image.shape[0] / h
+        return _Person(mask, int(rows[0]), int(rows[-1] - rows[0] + 1), image.shape[1] / w, image.shape[0] / h)
 
     def head_region(self, image: np.ndarray, silhouette: np.ndarray) -> np.ndarray | None:
         """The grey head crop, :data:`CROP_HEIGHT` pixels tall, uint8, or None when the
         silhouette is empty or too small."""
-        found = self._person(image, silhouette)
-        if found is None:
-            return None
-        person, top, height, sx, sy = found
-        band = person[top:int(top + HEAD_BAND * height) + 1]
+        person = self._person(image, silhouette)
+        return None if person is None else self._head_crop(image, person)
+
+    def sees_face(self, image: np.ndarray, silhouette: np.ndarray) -> bool:
+        """Whether a frontal face shows in the person's head region."""
+        person = self._person(image, silhouette)
+        return person is not None and self._face_in(image, person)
+
+    @classmethod
+    def skin_offset(cls, image: np.ndarray, silhouette: np.ndarray) -> float | None:
+        """How far the head's skin lies right (+) or left (−) of the head's centre, in head
+        widths; None when the head shows fewer than :data:`MIN_SKIN_PIXELS` skin pixels."""
+        person = cls._person(image, silhouette)
+        return None if person is None else cls._skin_offset(image, person)
+
+    def __call__(self, image: np.ndarray, silhouette: np.ndarray) -> Facing:
+        person = self._person(image, silhouette)
+        if person is None:
+            return Facing.UNKNOWN
+        if self._face_in(image, person):
+            return Facing.CAMERA
+        offset = self._skin_offset(image, person)
+        if offset is None or abs(offset) <= SIDE_OFFSET:
+            return Facing.UNKNOWN
+        return Facing.IMAGE_RIGHT if offset > 0 else Facing.IMAGE_LEFT
+
+    @staticmethod
+    def _head_crop(image: np.ndarray, person: _Person) -> np.ndarray | None:
+        band = person.mask[person.top:int(person.top + HEAD_BAND * person.height) + 1]
         centre = float(np.median(np.nonzero(band)[1]))
-        half = 0.5 * HEAD_WIDTH * height
+        half = 0.5 * HEAD_WIDTH * person.height
+        top, height, sx, sy = person.top, person.height, person.sx, person.sy
         y0, y1 = max(0, int((top - HEAD_ABOVE * height) * sy)), int((top + HEAD_BAND * height + 1) * sy)
         x0, x1 = max(0, int((centre - half) * sx)), int((centre + half + 1) * sx)
         crop = image[y0:y1, x0:x1]
@@ -122,29 +159,23 @@ class FacingCue:
         grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
         return cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
 
-    def sees_face(self, image: np.ndarray, silhouette: np.ndarray) -> bool:
-        """Whether a frontal face shows in the person's head region."""
-        crop = self.head_region(image, silhouette)
+    def _face_in(self, image: np.ndarray, person: _Person) -> bool:
+        crop = self._head_crop(image, person)
         if crop is None:
             return False
         faces = self.detector.detectMultiScale(crop, scaleFactor=1.1, minNeighbors=self.min_neighbors,
                                                minSize=(FACE_MIN_PIXELS, FACE_MIN_PIXELS))
         return len(faces) > 0
 
-    @classmethod
-    def skin_offset(cls, image: np.ndarray, silhouette: np.ndarray) -> float | None:
-        """How far the head's skin lies right (+) or left (−) of the head's centre, in head
-        widths; None when the head shows fewer than :data:`MIN_SKIN_PIXELS` skin pixels."""
-        found = cls._person(image, silhouette)
-        if found is None:
-            return None
-        person, top, height, sx, sy = found
-        end = int(top + SKIN_BAND * height)
-        head = person[top:end]
-        ys, xs = np.nonzero(head)
+    @staticmethod
+    def _skin_offset(image: np.ndarray, person: _Person) -> float | None:
+        top, end = person.top, int(person.top + SKIN_BAND * person.height)
+        head = person.mask[top:end]
+        xs = np.nonzero(head)[1]
         if len(xs) == 0:
             return None
-        band = cv2.resize(image[int(top * sy):int(end * sy)], (head.shape[1], head.shape[0]), interpolation=cv2.INTER_AREA)
+        band = cv2.resize(image[int(top * person.sy):int(end * person.sy)], (head.shape[1], head.shape[0]),
+                          interpolation=cv2.INTER_AREA)
         ycc = cv2.cvtColor(band, cv2.COLOR_BGR2YCrCb)
         skin = (head & (ycc[..., 1] >= SKIN_CR[0]) & (ycc[..., 1] <= SKIN_CR[1])
                 & (ycc[..., 2] >= SKIN_CB[0]) & (ycc[..., 2] <= SKIN_CB[1]))
@@ -152,11 +183,3 @@ class FacingCue:
         if len(skin_x) < MIN_SKIN_PIXELS:
             return None
         return float((skin_x.mean() - xs.mean()) / (xs.max() - xs.min() + 1))
-
-    def __call__(self, image: np.ndarray, silhouette: np.ndarray) -> Facing:
-        if self.sees_face(image, silhouette):
-            return Facing.CAMERA
-        offset = self.skin_offset(image, silhouette)
-        if offset is None or abs(offset) <= SIDE_OFFSET:
-            return Facing.UNKNOWN
-        return Facing.IMAGE_RIGHT if offset > 0 else Facing.IMAGE_LEFT
