@@ -74,6 +74,13 @@ def relative_to(positions: np.ndarray, reference: np.ndarray, joints: tuple[str,
     return skeleton.to_local(positions, root, heading(reference, joints))
 
 
+def floor_heading(direction: np.ndarray) -> np.ndarray:
+    """The heading (radians about +y, 0 faces +x) of facing along floor directions ``(..., 2)``
+    given as ``(x, z)``: forward is ``(cos h, 0, −sin h)``. Returns ``(...)``."""
+    direction = np.asarray(direction, float)
+    return np.arctan2(-direction[..., 1], direction[..., 0])
+
+
 def wrap_angle(angle):
     """Angles in radians mapped to ``(-π, π]`` (arrays elementwise; a float for a float)."""
     return np.angle(np.exp(1j * np.asarray(angle, float)))

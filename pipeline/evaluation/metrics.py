@@ -186,8 +186,7 @@ def facing_shares(roots: np.ndarray, headings: np.ndarray, camera_position: np.n
     roots, headings = np.asarray(roots, dtype=float), np.asarray(headings, dtype=float)
     present = np.isfinite(headings) & np.isfinite(roots).all(axis=1)
     sight = roots[present] - np.asarray(camera_position, dtype=float)[[0, 2]]
-    # The heading of a person facing along the line of sight: forward is (cos h, 0, -sin h).
-    off = np.abs(body_frame.wrap_angle(headings[present] - np.arctan2(-sight[:, 1], sight[:, 0])))
+    off = np.abs(body_frame.wrap_angle(headings[present] - body_frame.floor_heading(sight)))
     n = int(present.sum())
     if n == 0:
         return {"frames": 0, "away": None, "camera": None, "sideways": None}

@@ -122,8 +122,7 @@ def label_heading(label: ClipLabel, camera: Camera, root: np.ndarray) -> np.ndar
     else:
         image_right = camera.rotation[0, [0, 2]]
         towards = np.broadcast_to(image_right if label.facing == "LFT" else -image_right, np.shape(root))
-    # forward (cos h, 0, -sin h): h = atan2(-z, x)
-    return np.arctan2(-towards[..., 1], towards[..., 0])
+    return body_frame.floor_heading(towards)
 
 
 def heading_errors(tracked: TrackedSequence, label: ClipLabel) -> np.ndarray:

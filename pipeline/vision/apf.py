@@ -269,8 +269,9 @@ class AnnealedParticleFilter:
         self._set_scale(1.0 if self.settings.scale is None else self.settings.scale)
         self._offsets: deque[float] = deque(maxlen=self.settings.margin_window)  # measured silhouette margins
         self._tracked_frames = 0
-        self._roots: deque[np.ndarray] = deque(maxlen=max(3, round(WALK_WINDOW_S * self.settings.fps)))
-        self._long_roots: deque[np.ndarray] = deque(maxlen=max(3, round(SURE_WINDOW_S * self.settings.fps)))
+        # Roots of the last SURE_WINDOW_S; the walking speed and direction use the last WALK_WINDOW_S of them.
+        self._walk_frames = max(3, round(WALK_WINDOW_S * self.settings.fps))
+        self._roots: deque[np.ndarray] = deque(maxlen=max(self._walk_frames, round(SURE_WINDOW_S * self.settings.fps)))
         self._walk_weight, self._walk_direction, self._walk_along_sight = 0.0, 0.0, 0.0
         self._facing = Facing.UNKNOWN
         self.root = np.zeros((self.settings.n_particles, 2))
@@ -297,12 +298,10 @@ class AnnealedParticleFilter:
             self._turn = 0.0
             self._rival = None
             self._roots.clear()
-            self._long_roots.clear()
             return self._nobody()
         if not self._initialised or self._absent >= self.settings.recover_after:
             self._costs.clear()
             self._roots.clear()
-            self._long_roots.clear()
             result = self._initialise_on(obs)
         else:
             result = self._follow(obs)
@@ -473,7 +472,6 @@ class AnnealedParticleFilter:
             self._patience = 2 * patience
             return tracked
         self._roots.clear()
-        self._long_roots.clear()
         return found
 
     def _save(self) -> _Hypothesis:
@@ -635,26 +633,25 @@ class AnnealedParticleFilter:
             image_right = self.camera.rotation[0, [0, 2]]
             sign = np.sign(across @ image_right)
             towards = across * np.where(sign == 0, 1.0, sign)[:, None] * (1.0 if facing == Facing.IMAGE_RIGHT else -1.0)
-        return np.arctan2(-towards[:, 1], towards[:, 0])  # forward (cos h, 0, -sin h)
+        return body_frame.floor_heading(towards)
 
     def _update_walk(self, result: TrackResult) -> None:
         """Update the walking-direction prior from the last :data:`WALK_WINDOW_S` of estimated roots (see ``walk_prior``)."""
         self._roots.append(result.root)
-        self._long_roots.append(result.root)
         self._walk_weight = 0.0
-        if len(self._roots) == self._roots.maxlen:
-            travel = self._roots[-1] - self._roots[0]
-            speed = np.linalg.norm(travel) / (len(self._roots) - 1) * self.settings.fps
+        if len(self._roots) >= self._walk_frames:
+            travel = self._roots[-1] - self._roots[-self._walk_frames]
+            speed = np.linalg.norm(travel) / (self._walk_frames - 1) * self.settings.fps
             low, high = self.settings.walk_speeds
             self._walk_weight = self.settings.walk_prior * float(np.clip((speed - low) / (high - low), 0.0, 1.0))
-            self._walk_direction = float(np.arctan2(-travel[1], travel[0]))
+            self._walk_direction = float(body_frame.floor_heading(travel))
             sight = self._roots[-1] - self.camera.position[[0, 2]]
             self._walk_along_sight = float(abs(travel @ sight) / (np.linalg.norm(travel) * np.linalg.norm(sight) + 1e-12))
-            if len(self._long_roots) == self._long_roots.maxlen:
-                long_travel = self._long_roots[-1] - self._long_roots[0]
+            if len(self._roots) == self._roots.maxlen:
+                long_travel = self._roots[-1] - self._roots[0]
                 if abs(long_travel @ sight) / (np.linalg.norm(sight) + 1e-12) >= SURE_TRAVEL_M:
                     # Far enough along the line of sight to be sure which way: face the way of travel.
-                    self._walk_direction = float(np.arctan2(-long_travel[1], long_travel[0]))
+                    self._walk_direction = float(body_frame.floor_heading(long_travel))
                     self._walk_along_sight = 0.0
 
     def _update_velocity(self, result: TrackResult) -> None:
