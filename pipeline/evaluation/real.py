@@ -230,15 +230,10 @@ def evaluate_subject(clips: list[Path], bundle: ModelBundle, options: PipelineOp
             size = video_io.processing_size(info.width, info.height, options.process_width)
             subtractor = fit_background(clip, size, background_image=background)
             silhouettes = [subtractor.apply(f) for f in video_io.read_frames(clip, size=size, strict=False)]
-            scores[label.name] = score_clip(_at_size(tracked, size), silhouettes, label)
+            # Scored at the silhouettes' size: the track's camera rescaled to it.
+            scores[label.name] = score_clip(replace(tracked, camera=tracked.camera.scaled(*size)), silhouettes, label)
     return {"camera": {"calibrated_on": towards[0].name, "height_m": calibration["height_m"],
                        "pitch_deg": calibration["pitch_deg"], "fov_deg": calibration["fov_deg"]}, "clips": scores}
-
-
-def _at_size(tracked: TrackedSequence, size: tuple[int, int]) -> TrackedSequence:
-    """The same track with its camera at the processing ``size`` (the silhouettes' size)."""
-    return TrackedSequence(tracked.poses, tracked.roots, tracked.headings, tracked.states, tracked.confidences,
-                           tracked.fps, tracked.camera.scaled(*size), tracked.seconds)
 
 
 def summarise(clips: dict[str, dict]) -> dict:
