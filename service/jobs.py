@@ -198,6 +198,18 @@ async def run_on_own_loop(make_coroutine: Callable[[], Coroutine], name: str):
         raise
 
 
+async def stop_tasks(running: list[asyncio.Task], loops: list[asyncio.Task]) -> None:
+    """Cancel the ``running`` job tasks and give them :data:`STOP_TIMEOUT_S` to end, then cancel
+    the ``loops`` (the workers taking jobs) and wait for them."""
+    for task in running:
+        task.cancel()
+    if running:
+        await asyncio.wait(running, timeout=STOP_TIMEOUT_S)
+    for task in loops:
+        task.cancel()
+    await asyncio.gather(*loops, return_exceptions=True)
+
+
 class TimedPoseStream(PoseStream):
     """A pose stream whose in-memory records carry ``published_at``: the server's Unix time when
     the pipeline published the frame (the file keeps the pipeline's record as it is, so a
@@ -259,14 +271,7 @@ class JobManager:
     async def stop(self) -> None:
         """Stop the workers; running jobs are stopped and become ``interrupted``, queued ones stay queued."""
         self._stopping = True
-        running = list(self._running.values())
-        for task in running:
-            task.cancel()
-        if running:
-            await asyncio.wait(running, timeout=STOP_TIMEOUT_S)
-        for worker in self._workers:
-            worker.cancel()
-        await asyncio.gather(*self._workers, return_exceptions=True)
+        await stop_tasks(list(self._running.values()), self._workers)
         self._workers = []
         await asyncio.to_thread(self._recover)
 

@@ -48,7 +48,7 @@ import redis.asyncio as aioredis
 
 from pipeline.stream.posestream import pack
 
-from .jobs import STOP_TIMEOUT_S, QueueFigures, QueueFull, failure_message, run_job, stored_records
+from .jobs import PROGRESS_INTERVAL_S, QueueFigures, QueueFull, failure_message, run_job, stop_tasks, stored_records
 from .redis_store import PREFIX, RedisStore, connection_options
 from .registry import ModelRegistry
 from .settings import Settings
@@ -75,8 +75,6 @@ CANCEL_POLL_S = 0.2
 CANCEL_WAIT_S = 10.0
 #: Seconds a job, a reader or a starting process waits for an unreachable Redis before giving up.
 OUTAGE_S = 300.0
-#: Progress is written to Redis at most this often per job, seconds.
-PROGRESS_INTERVAL_S = 0.5
 
 REDIS_DOWN = (redis.ConnectionError, redis.TimeoutError, StoreUnavailable, ConnectionError, OSError)
 
@@ -180,10 +178,9 @@ class RedisWorker:
         self.claim_ms = int(settings.claim_timeout_s * 1000)
         self._tasks: list[asyncio.Task] = []
         self._running: dict[str, asyncio.Task] = {}  # job id → its run
-        self._held: dict[str, str] = {}  # entry id → job id, entries this worker is working on
+        self._held: set[str] = set()  # the queue entries this worker is working on
         self._cancel_asked: set[str] = set()
         self._backlog: deque[tuple[str, str]] = deque()
-        self._stopping = False
         self._redis_was_down = False
         self._claims_from = 0.0  # no take-overs before this (monotonic): live workers refresh their claims first
         self.heartbeat_s = min(HEARTBEAT_S, settings.claim_timeout_s / 3)
@@ -205,16 +202,8 @@ class RedisWorker:
 
     async def stop(self) -> None:
         """Stop: running jobs are stopped and handed back to the queue at once (not acknowledged)."""
-        self._stopping = True
         held = list(self._held)
-        running = list(self._running.values())
-        for task in running:
-            task.cancel()
-        if running:
-            await asyncio.wait(running, timeout=STOP_TIMEOUT_S)
-        for task in self._tasks:
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
+        await stop_tasks(list(self._running.values()), self._tasks)
         try:
             await self.redis.zrem(WORKERS, self.name)
             for entry_id in held:  # idle past the claim timeout: another worker takes it over at once
@@ -285,7 +274,7 @@ class RedisWorker:
             if entry is None:
                 continue
             entry_id, job_id = entry
-            self._held[entry_id] = job_id
+            self._held.add(entry_id)
             try:
                 if await self._handle(entry_id, job_id):
                     await retrying_async(lambda: self._ack(entry_id), "acknowledging a job")
@@ -294,7 +283,7 @@ class RedisWorker:
             except Exception:  # noqa: BLE001 - the worker goes on with other jobs; this entry stays pending
                 log.exception("worker %s: job %s could not be handled; it stays pending", self.name, job_id)
             finally:
-                self._held.pop(entry_id, None)
+                self._held.discard(entry_id)
 
     async def _ack(self, entry_id: str) -> None:
         async with self.redis.pipeline(transaction=True) as pipe:
@@ -313,7 +302,7 @@ class RedisWorker:
         if job.attempts >= self.settings.max_attempts:
             message = (f"the job was started {job.attempts} times and each time its worker stopped before it ended "
                        f"(VFRIEND_MAX_ATTEMPTS={self.settings.max_attempts}); it is not tried again")
-            await asyncio.to_thread(RedisPoseStream(self.blocking, job_id).close, {"state": "failed", "error": message})
+            await asyncio.to_thread(lambda: RedisPoseStream(self.blocking, job_id).close({"state": "failed", "error": message}))
             await asyncio.to_thread(self.store.set_job_state, job_id, "failed", only_from=("queued", "running"), error=message)
             log.warning("job %s failed: %s", job_id, message)
             return True
@@ -380,7 +369,7 @@ class RedisWorker:
         stream = await asyncio.to_thread(RedisPoseStream, self.blocking, job.id)
 
         def finish(state: str, last: dict, **fields) -> None:
-            retrying(lambda: stream.close({"state": state, **last}), "ending the pose stream")
+            stream.close({"state": state, **last})  # retries by itself
             retrying(lambda: store.set_job_state(job.id, state, only_from=("running",), **fields), "recording the outcome")
 
         try:
