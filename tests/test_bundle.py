@@ -122,10 +122,10 @@ def test_generation_shapes_and_methods(bundle, test_take):
 def test_generating_a_training_take_gives_back_its_partner(bundle, takes):
     """A training take's own A leads the trellis along that take: its B comes back."""
     a = takes[1].a.positions
-    expected = bundle._place(bundle.b_poses[60:120], a)
+    expected = bundle._place(bundle.b_poses[60:120], *bundle.reference_frame(a))
     generated = bundle.generate(a)
     random_rows = np.random.default_rng(0).integers(0, len(bundle.b_poses), size=60)
-    random = bundle._place(bundle.b_poses[random_rows], a)
+    random = bundle._place(bundle.b_poses[random_rows], *bundle.reference_frame(a))
     assert mpjpe(generated, expected) < 0.02
     assert mpjpe(random, expected) > 5 * mpjpe(generated, expected)
 

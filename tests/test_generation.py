@@ -93,7 +93,7 @@ def test_trellis_beats_a_random_partner(train, test):
     for take in test:
         bundle = models[take.label]
         a = take.a.positions
-        random = bundle._place(bundle.b_poses[rng.integers(0, len(bundle.b_poses), size=len(a))], a)
+        random = bundle._place(bundle.b_poses[rng.integers(0, len(bundle.b_poses), size=len(a))], *bundle.reference_frame(a))
         assert mpjpe(bundle.generate(a), take.b.positions) < 0.8 * mpjpe(random, take.b.positions)
 
 

@@ -290,10 +290,10 @@ class ModelBundle:
             raise InputError(name, "expected at least one frame of finite positions")
         return a
 
-    def _place(self, b_reference: np.ndarray, a_motion: np.ndarray) -> np.ndarray:
-        """B in A's reference frame ``(T, J, 3)`` or ``(T, 3J)`` → world ``(T, J, 3)``."""
-        root, heading = self.reference_frame(a_motion)
-        return body_frame.from_body_frame(b_reference.reshape(len(a_motion), len(self.joints), 3), root, heading)
+    def _place(self, b_reference: np.ndarray, root: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """B in A's reference frame ``(T, J, 3)`` or ``(T, 3J)`` → world ``(T, J, 3)``, with A's
+        ``root`` ``(T, 2)`` and ``heading`` ``(T,)`` (:meth:`reference_frame`)."""
+        return body_frame.from_body_frame(b_reference.reshape(len(root), len(self.joints), 3), root, heading)
 
     def generate(self, a_motion, method: str = "viterbi", lag: int | None = None) -> np.ndarray:
         """The friend for person A's motion.
@@ -316,11 +316,12 @@ class ModelBundle:
             return np.stack(emitted)
         a_local = body_frame.to_body_frame(a, self.joints)[0]
         generator = self.generator(method)
-        b = self._place(generator.generate(self.a_features(a_local)), a)
+        root, heading = self.reference_frame(a)
+        b = self._place(generator.generate(self.a_features(a_local)), root, heading)
         corrector = self.corrector()
         if corrector is None:
             return b
-        return corrector.correct(a, b, self.reference_frame(a)[1], self.contact_weights(generator.indices_))
+        return corrector.correct(a, b, heading, self.contact_weights(generator.indices_))
 
     def nearest_neighbour(self, a_motion) -> np.ndarray:
         """Baseline: per frame, B's training frame paired with the nearest A pose (Mahalanobis
@@ -330,7 +331,7 @@ class ModelBundle:
             self._pose_index = cKDTree(self._whiten_pose(self.a_coefficients(self.a_poses)))
         z = self.a_coefficients(body_frame.to_body_frame(a, self.joints)[0])
         _, rows = self._pose_index.query(self._whiten_pose(z))
-        return self._place(self.b_poses[rows], a)
+        return self._place(self.b_poses[rows], *self.reference_frame(a))
 
     def _whiten_pose(self, z: np.ndarray) -> np.ndarray:
         # PCA coefficients are uncorrelated over the training frames: dividing by their
@@ -343,14 +344,14 @@ class ModelBundle:
         a = self._check_motion(a_motion)
         z_a = self.a_coefficients(body_frame.to_body_frame(a, self.joints)[0])
         z_b = self.dual.state_mean_sequence(z_a, [len(a)])
-        return self._place(self.pca_b.inverse_transform(z_b), a)
+        return self._place(self.pca_b.inverse_transform(z_b), *self.reference_frame(a))
 
     def mean_pose(self, a_motion) -> np.ndarray:
         """Baseline: B's mean training pose in A's reference frame, held still, placed with A.
         ``(T, J, 3)`` world → ``(T, J, 3)`` world. What a pose error rewards when B cannot be
         predicted: the average."""
         a = self._check_motion(a_motion)
-        return self._place(np.broadcast_to(self.b_poses.mean(axis=0), a.shape), a)
+        return self._place(np.broadcast_to(self.b_poses.mean(axis=0), a.shape), *self.reference_frame(a))
 
     def online(self, lag: int = 10) -> "OnlineFriend":
         """A streaming generator of the friend with decision lag ``lag`` frames."""
