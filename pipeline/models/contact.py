@@ -306,11 +306,10 @@ class ContactCorrector:
             out = self._touch(a, out, heading, weights)
         return self._separate(a, out)
 
-    def _lean(self, b: np.ndarray, frames: np.ndarray, point: np.ndarray, goal: np.ndarray, keep: np.ndarray) -> None:
+    def _lean(self, b: np.ndarray, frames: np.ndarray, point: np.ndarray, goal: np.ndarray) -> None:
         """Turn B's upper body on ``frames`` about the pelvis so that ``point`` ``(F, 3)`` comes
         towards ``goal`` ``(F, 3)``: by the angle the move subtends seen from the pelvis (at a
-        lever of at least :data:`MIN_LEVER_M`), at most :data:`MAX_LEAN_DEG`, scaled by ``keep``
-        ``(F,)`` in [0, 1] (0: no lean)."""
+        lever of at least :data:`MIN_LEVER_M`), at most :data:`MAX_LEAN_DEG`."""
         pivot = 0.5 * (b[frames, self._pivot[0]] + b[frames, self._pivot[1]])
         u = point - pivot
         length = np.linalg.norm(u, axis=-1)
@@ -336,7 +335,7 @@ class ContactCorrector:
             norm = np.linalg.norm(axis, axis=-1)
             axis = axis / np.maximum(norm, 1e-12)[:, None]
             angle = np.arctan2(np.linalg.norm(d_perp, axis=-1), lever)
-        angle = np.minimum(angle, np.radians(MAX_LEAN_DEG)) * keep
+        angle = np.minimum(angle, np.radians(MAX_LEAN_DEG))
         angle = np.where(norm > 1e-12, angle, 0.0)
         rotation = _rotation(axis, angle)
         upper = b[frames][:, self._upper] - pivot[:, None]
@@ -362,7 +361,7 @@ class ContactCorrector:
                 sub = frames[beyond]
                 excess = (reach[beyond] - REACH * (upper + lower)[beyond]) / np.maximum(reach[beyond], 1e-9)
                 aim = b[sub, shoulder] + excess[:, None] * (goal[beyond] - b[sub, shoulder])
-                self._lean(b, sub, b[sub, shoulder], aim, np.ones(sub.size))
+                self._lean(b, sub, b[sub, shoulder], aim)
             pole = b[frames, elbow] - b[frames, shoulder]
             b[frames, elbow], b[frames, wrist], _ = two_bone_ik(b[frames, shoulder], goal, upper, lower, pole)
         return b
@@ -395,7 +394,7 @@ class ContactCorrector:
             moves += (w * w * (gap - self.model.offsets_[p, 0]))[:, None] * normal
             total += w
         points /= total[:, None]
-        self._lean(b, frames, points, points + moves / total[:, None], np.ones(frames.size))
+        self._lean(b, frames, points, points + moves / total[:, None])
 
     def overlap(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Deepest overlap per frame among the checked cone pairs: ``(depth (T,), direction (T, 3))``
