@@ -86,6 +86,12 @@ def generate(args) -> int:
     bundle = ModelBundle.load(args.model)
     if args.lag is not None and args.method != "viterbi":
         raise InputError("--lag", "online fixed-lag generation uses --method viterbi")
+    as_bvh = Path(args.out).suffix.lower() == ".bvh"
+    if args.bvh_person and not as_bvh:
+        raise InputError("--bvh-person", "writes BVH files: give a .bvh --out")
+    if as_bvh and bundle.joints != skeleton.JOINTS:
+        raise InputError("--out", f"BVH is written for the canonical {skeleton.N_JOINTS}-vertex body; this model's "
+                                  f"joints are {list(bundle.joints)}: write .npz")
     clips = load_clips(args.input, fps=bundle.fps, action=args.action, pairs=args.pairs)
     if args.action is None:
         clips = _takes_of_the_models_action(clips, bundle.action, " ".join(args.input))
@@ -101,11 +107,9 @@ def generate(args) -> int:
                 "input": " ".join(args.input)}
         out.append(Interaction(a, Motion(b, bundle.joints, bundle.fps, f"{name}/friend"), bundle.action,
                                name=name, meta=meta))
-    if Path(args.out).suffix.lower() == ".bvh":
+    if as_bvh:
         written = _write_bvh(Path(args.out), out, args.bvh_person)
     else:
-        if args.bvh_person:
-            raise InputError("--bvh-person", "writes BVH files: give a .bvh --out")
         save_interactions(args.out, out)
         written = [str(args.out)]
     print(json.dumps({"action": bundle.action, "takes": len(out), "frames": sum(t.frames for t in out),
@@ -115,10 +119,7 @@ def generate(args) -> int:
 
 def _write_bvh(path: Path, takes: list[Interaction], person: bool) -> list[str]:
     """The friend of each take as BVH (``path``, or ``STEM_K.bvh`` for take K of several), and with
-    ``person`` A beside it (``STEM.person.bvh``)."""
-    if takes[0].joints != skeleton.JOINTS:
-        raise InputError("--out", f"BVH is written for the canonical {skeleton.N_JOINTS}-vertex body; this model's "
-                                  f"joints are {list(takes[0].joints)}: write .npz")
+    ``person`` A beside it (``STEM.person.bvh``); the takes are on the canonical body."""
     written = []
     for k, take in enumerate(takes):
         stem = path.with_suffix("") if len(takes) == 1 else path.with_name(f"{path.stem}_{k}")

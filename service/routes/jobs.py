@@ -28,6 +28,19 @@ from .deps import JobsDep, SettingsDep, StoreDep
 router = APIRouter(tags=["jobs"])
 
 
+def _poses_as_bvh(path: Path, key: str) -> str | None:
+    """The pose stream file's ``key`` poses (``"b_pose"``: the friend; ``"a_pose"``: the tracked
+    person) as BVH text at the stream's frame rate; None when no frame has one. Blocking: a
+    10-minute 60 fps job takes about a second."""
+    frames, _ = read_pose_stream(path)
+    kept = [f for f in frames if f.get(key) is not None]
+    if not kept:
+        return None
+    times = np.array([f["timestamp"] for f in kept], float)
+    step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    return bvh_text(np.array([f[key] for f in kept], float), 1.0 / step if step > 0 else 30.0)
+
+
 @router.post("/v1/jobs", response_model=JobCreated, status_code=201,
              responses={**ERRORS, **NOT_FOUND,
                         409: {"model": ErrorResponse, "description": "the model is not ready"},
@@ -143,14 +156,9 @@ async def get_poses(job_id: str, request: Request, store: StoreDep, jobs: JobsDe
                                             "(a stopped job's partial files are removed)", "job_id")
         raise ApiError(409, "not_ready", f"job '{job_id}' is {job.state} and has no poses yet", "job_id")
     if format == "bvh":
-        frames, _ = await asyncio.to_thread(read_pose_stream, path)
-        key = "b_pose" if person == "friend" else "a_pose"
-        kept = [f for f in frames if f.get(key) is not None]
-        if len(kept) == 0:
+        text = await asyncio.to_thread(_poses_as_bvh, path, "b_pose" if person == "friend" else "a_pose")
+        if text is None:
             raise ApiError(409, "not_ready", f"job '{job_id}' has no frame with the {person}'s pose", "job_id")
-        times = np.array([f["timestamp"] for f in kept], float)
-        step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
-        text = bvh_text(np.array([f[key] for f in kept], float), 1.0 / step if step > 0 else 30.0)
         return Response(text, media_type="text/plain",
                         headers={"Content-Disposition": f'attachment; filename="{person}-{job_id}.bvh"'})
     if format == "json" or (format is None and "application/json" in request.headers.get("accept", "")):
