@@ -105,6 +105,18 @@ def cone_overlap(a: np.ndarray, b: np.ndarray, joints, stature_a: float, stature
     return ra + rb - distance, direction
 
 
+def deepest_overlap(a: np.ndarray, b: np.ndarray, joints, checked: np.ndarray, stature_a: float,
+                    stature_b: float) -> tuple[np.ndarray, np.ndarray]:
+    """The deepest :func:`cone_overlap` per frame among the ``checked`` ``(Sa, Sb)`` bool cone
+    pairs: ``(depth (T,), direction (T, 3))``, metres (−inf where no pair is checked) and the
+    unit direction ``b`` moves along to separate."""
+    depth, direction = cone_overlap(a, b, joints, stature_a, stature_b)
+    depth = np.where(checked, depth, -np.inf).reshape(len(a), -1)
+    worst = np.argmax(depth, axis=1)
+    frames = np.arange(len(a))
+    return depth[frames, worst], direction.reshape(len(a), -1, 3)[frames, worst]
+
+
 def surface_distance(points: np.ndarray, b: np.ndarray, segment: int, joints, stature_b: float) -> np.ndarray:
     """Distance from ``points`` ``(T, 3)`` to the surface of cone ``segment`` (an index into
     :func:`segments_for`) of person ``b`` ``(T, J, 3)``: ``(T,)`` metres, negative inside."""

@@ -166,10 +166,9 @@ def contact_onset_error(real_contact: np.ndarray, generated_contact: np.ndarray,
 def penetration_fraction(a: np.ndarray, b: np.ndarray, joints: tuple[str, ...], checked: np.ndarray,
                          stature_a: float, stature_b: float, threshold: float = 0.01) -> float:
     """Fraction of frames where any ``checked`` ``(S, S)`` pair of cones (A's, B's) overlaps by more
-    than ``threshold`` metres (:func:`pipeline.cones.cone_overlap`)."""
-    depth, _ = cones.cone_overlap(np.asarray(a, float), np.asarray(b, float), joints, stature_a, stature_b)
-    depth = np.where(checked, depth, -np.inf).reshape(len(a), -1)
-    return float(np.mean(depth.max(axis=1) > threshold))
+    than ``threshold`` metres (:func:`pipeline.cones.deepest_overlap`)."""
+    depth, _ = cones.deepest_overlap(np.asarray(a, float), np.asarray(b, float), joints, checked, stature_a, stature_b)
+    return float(np.mean(depth > threshold))
 
 
 def facing_shares(roots: np.ndarray, headings: np.ndarray, camera_position: np.ndarray,

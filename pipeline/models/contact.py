@@ -399,11 +399,7 @@ class ContactCorrector:
     def overlap(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Deepest overlap per frame among the checked cone pairs: ``(depth (T,), direction (T, 3))``
         metres and the unit direction B moves along to separate."""
-        depth, direction = cones.cone_overlap(a, b, self.joints, self.a_stature, self.b_stature)
-        depth = np.where(self.checked_pairs, depth, -np.inf).reshape(len(a), -1)
-        worst = np.argmax(depth, axis=1)
-        frames = np.arange(len(a))
-        return depth[frames, worst], direction.reshape(len(a), -1, 3)[frames, worst]
+        return cones.deepest_overlap(a, b, self.joints, self.checked_pairs, self.a_stature, self.b_stature)
 
     def _separate(self, a, b) -> np.ndarray:
         for _ in range(RESOLVE_PASSES):
